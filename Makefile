@@ -1,0 +1,23 @@
+# The two set-up-to-result commands (README): `make demo` and `make test`.
+# Both create or reuse .venv/ at the repo root and install from constraints.txt.
+PYTHON ?= python3
+VENV := .venv
+STAMP := $(VENV)/.installed
+
+$(STAMP): pyproject.toml constraints.txt
+	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
+	$(VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(VENV)/bin/python -m pip install --quiet -c constraints.txt -e '.[dev]'
+	touch $(STAMP)
+
+.PHONY: venv demo test benchmark
+venv: $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/python -m ilc_trainer --config configs/exp13.yaml
+
+test: $(STAMP)
+	$(VENV)/bin/python -m pytest -q
+
+benchmark: $(STAMP)
+	$(VENV)/bin/python scripts/benchmark.py

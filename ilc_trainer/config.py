@@ -1,0 +1,332 @@
+"""The YAML schema every method shares: ``reference:``, ``shaker:`` and one section per method.
+
+A config file looks like::
+
+    name: exp13
+    seed: 13
+    reference: {synthetic: static_random, amplitude: low, seed: 1013}   # or {file: walk.txt}
+    shaker: {k_a_n_per_v: 4113, ...}        # or shaker: my_shaker.yaml (from shaker_env.identify)
+    stroke_mode: terminate
+    tolerance_n: 10
+    ilc: {...}   twr: {...}   optimal: {...}   sb3: {...}
+    output: {dir: runs/exp13, rerun: save}
+
+Relative paths (``reference.file``, ``shaker``, ``output.dir``) resolve against the config file's
+folder, except ``output.dir`` which resolves against the working directory. Every key is
+validated; errors name the file and the dotted key and suggest the closest valid key.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from shaker_env.model import ShakerModel
+from shaker_env.params import ShakerParams
+from shaker_env.references import Reference
+
+
+class ConfigError(ValueError):
+    """A config file (or override) is invalid; the message names the file and the key."""
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_assignment=True)
+
+
+class ReferenceConfig(BaseModel):
+    """``reference:``: either ``synthetic: <kind>`` plus generator parameters, or ``file: <path>``."""
+
+    model_config = ConfigDict(extra="allow")
+
+    synthetic: str | None = None
+    file: str | None = None
+    seed: int = 0
+    fs_hz: float = Field(1000.0, gt=0)
+    pad_samples: int = Field(500, ge=0)
+
+    @model_validator(mode="after")
+    def _one_source(self) -> "ReferenceConfig":
+        if (self.synthetic is None) == (self.file is None):
+            raise ValueError("give exactly one of 'synthetic: <kind>' or 'file: <path>'")
+        if self.file is not None and self.model_extra:
+            raise ValueError(f"unknown key(s) {sorted(self.model_extra)} for a file reference")
+        return self
+
+    @property
+    def params(self) -> dict[str, Any]:
+        """Generator parameters (the keys other than the ones declared above)."""
+        return dict(self.model_extra or {})
+
+
+class TrainConfig(_Section):
+    """``ilc.train:``: the network's training stop criteria (Table 2)."""
+
+    epochs: int = Field(10000, ge=1)
+    time_limit_s: float = Field(30000.0, gt=0)
+    goal: float = Field(0.01, ge=0)
+    min_step: float = Field(1e-6, ge=0)
+    max_fail: int = Field(500, ge=1)
+    min_grad: float = Field(1e-100, ge=0)
+    train_ratio: float = Field(0.70, gt=0, lt=1)
+    val_ratio: float = Field(0.15, ge=0, lt=1)
+    test_ratio: float = Field(0.15, ge=0, lt=1)
+
+    @model_validator(mode="after")
+    def _ratios(self) -> "TrainConfig":
+        total = self.train_ratio + self.val_ratio + self.test_ratio
+        if abs(total - 1.0) > 1e-6:
+            raise ValueError(f"train_ratio + val_ratio + test_ratio must be 1, got {total:g}")
+        return self
+
+
+class ILCConfig(_Section):
+    """``ilc:``: the iterative-ANN algorithm (Tables 2-4)."""
+
+    m: int = Field(500, ge=1, description="samples per input window (future ref, past V, past F)")
+    hidden: int = Field(500, ge=1, description="log-sigmoid hidden units")
+    v_max: float = Field(3.7, gt=0, description="network output bound and drive limit, V")
+    buffer_size: int = Field(50000, ge=10, description="voltage training buffer cap k")
+    p_offsets: int = Field(5, ge=1, description="reference offsets tried per iteration")
+    offset_range_n: float = Field(10.0, ge=0, description="offsets drawn within +- this of the best, N")
+    max_unimproved: int = Field(7, ge=1, description="stop after this many iterations without improvement")
+    max_iterations: int = Field(50, ge=1, description="hard cap on iterations")
+    decimation: int = Field(1, ge=1, description="input window stride (1 = the paper's full windows)")
+    threads: int = Field(2, ge=1, description="torch.set_num_threads")
+    train: TrainConfig = TrainConfig()
+
+
+class TWRConfig(_Section):
+    """``twr:``: classical time-waveform replication."""
+
+    iterations: int = Field(30, ge=1)
+    gain: float = Field(0.8, gt=0, le=2)
+    regularisation: float = Field(1e-2, ge=0, description="lambda relative to max |G|^2")
+    f_min_hz: float = Field(0.3, ge=0)
+    f_max_hz: float = Field(40.0, gt=0)
+    v_max: float = Field(5.0, gt=0)
+    model_error_pct: float = Field(0.0, ge=0, description="perturb the inverse model's parameters by this much")
+
+
+class OptimalConfig(_Section):
+    """``optimal:``: the constrained optimum (physical limit)."""
+
+    v_max: float = Field(5.0, gt=0, description="voltage bound of the optimum, V")
+    tolerance: float = Field(1e-8, gt=0, description="solver's relative duality-gap tolerance")
+    optimise_offset: bool = True
+
+
+class SB3Config(_Section):
+    """``sb3:``: Stable-Baselines3 agents on ShakerForce-v0."""
+
+    algo: Literal["ppo", "sac", "td3"] = "sac"
+    timesteps: int = Field(20000, ge=1)
+    decimation: int = Field(10, ge=1)
+    m: int = Field(500, ge=1)
+    v_max: float = Field(3.7, gt=0)
+    n_train_references: int = Field(8, ge=1)
+    episode_s: float = Field(5.0, gt=0, description="training episode length (random crop), s")
+
+
+class OutputConfig(_Section):
+    """``output:``: where and how results are written."""
+
+    dir: str | None = Field(None, description="run directory; default runs/<name>")
+    rerun: Literal["save", "spawn", "connect", "off"] = "save"
+    rerun_url: str | None = Field(None, description="gRPC URL for rerun: connect")
+    figures: bool = True
+
+
+class Config(_Section):
+    """A whole experiment config."""
+
+    name: str = "run"
+    seed: int = 0
+    reference: ReferenceConfig
+    shaker: ShakerParams | str | dict[str, Any] = Field(default_factory=dict)
+    stroke_mode: Literal["terminate", "endstop", "ignore"] = "terminate"
+    tolerance_n: float = Field(10.0, gt=0)
+    ilc: ILCConfig = ILCConfig()
+    twr: TWRConfig = TWRConfig()
+    optimal: OptimalConfig = OptimalConfig()
+    sb3: SB3Config = SB3Config()
+    output: OutputConfig = OutputConfig()
+
+    #: folder of the config file, for relative paths (not a YAML key)
+    base_dir: Path = Field(default_factory=Path.cwd, exclude=True)
+    source: str = Field("<config>", exclude=True)
+
+    model_config = ConfigDict(extra="forbid", arbitrary_types_allowed=True)
+
+    @field_validator("shaker", mode="before")
+    @classmethod
+    def _shaker(cls, v: Any) -> Any:
+        if v is None:
+            return {}
+        if isinstance(v, ShakerParams):
+            return v
+        if not isinstance(v, (str, dict)):
+            raise ValueError("expected a mapping of ShakerParams fields or a path to a shaker YAML file")
+        return v
+
+    # -- what every method needs --------------------------------------------------------------
+    def shaker_params(self) -> ShakerParams:
+        """The shaker parameters (inline, or read from the referenced YAML file)."""
+        if isinstance(self.shaker, ShakerParams):
+            return self.shaker
+        if isinstance(self.shaker, str):
+            path = self.resolve(self.shaker)
+            try:
+                return ShakerParams.from_yaml(path)
+            except (FileNotFoundError, ValueError) as exc:
+                raise ConfigError(f"{self.source}: shaker: {exc}") from None
+        try:
+            return ShakerParams.from_dict(self.shaker, source=f"{self.source}: shaker")
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
+
+    def build_model(self, stroke_mode: str | None = None) -> ShakerModel:
+        """The shaker model at the reference's rate."""
+        return ShakerModel(self.shaker_params(), fs_hz=self.reference.fs_hz,
+                           stroke_mode=stroke_mode or self.stroke_mode)  # type: ignore[arg-type]
+
+    def build_reference(self) -> Reference:
+        """Load or generate, then prepare, the reference force."""
+        from shaker_env import references
+
+        ref = self.reference
+        if ref.file is not None:
+            path = self.resolve(ref.file)
+            if not path.exists():
+                raise ConfigError(f"{self.source}: reference.file: {path} does not exist")
+            try:
+                recording = references.load(path)
+            except ValueError as exc:
+                raise ConfigError(f"{self.source}: reference.file: {exc}") from None
+            return references.prepare(recording, fs_hz=ref.fs_hz, pad_samples=ref.pad_samples)
+        try:
+            return references.synthetic(ref.synthetic, seed=ref.seed, fs_hz=ref.fs_hz,
+                                        pad_samples=ref.pad_samples, **ref.params)
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"{self.source}: reference: {exc}") from None
+
+    def resolve(self, path: str | Path) -> Path:
+        """A path from the config, resolved against the config file's folder."""
+        p = Path(path).expanduser()
+        return p if p.is_absolute() else (self.base_dir / p)
+
+    def run_dir(self, method: str | None = None) -> Path:
+        """The run directory: ``output.dir`` or ``runs/<name>`` (``-<method>`` for baselines)."""
+        if self.output.dir is not None:
+            return Path(self.output.dir)
+        suffix = f"-{method}" if method and method != "ilc" else ""
+        return Path("runs") / f"{self.name}{suffix}"
+
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved config as plain data (what ``config.yaml`` in a run directory holds)."""
+        data = self.model_dump(mode="json", exclude={"base_dir", "source"})
+        data["reference"] = self.reference.model_dump(mode="json", exclude_none=True)
+        if isinstance(self.shaker, (dict, ShakerParams)):
+            data["shaker"] = self.shaker_params().to_dict()
+        else:
+            data["shaker"] = str(self.resolve(self.shaker))
+        if self.reference.file is not None:
+            data["reference"]["file"] = str(self.resolve(self.reference.file))
+        return data
+
+
+# -- loading ------------------------------------------------------------------------------------
+def _model_at(loc: tuple[Any, ...]) -> type[BaseModel] | None:
+    model: Any = Config
+    for part in loc[:-1]:
+        fields = getattr(model, "model_fields", None)
+        if fields is None or part not in fields:
+            return None
+        ann = fields[part].annotation
+        model = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
+        if model is None:
+            return None
+    return model
+
+
+def _format_errors(exc: ValidationError, source: str) -> str:
+    lines = []
+    for err in exc.errors():
+        loc = tuple(p for p in err["loc"] if not isinstance(p, int) or True)
+        key = ".".join(str(p) for p in loc) or "<top level>"
+        if err["type"] == "extra_forbidden":
+            model = _model_at(loc)
+            names = list(model.model_fields) if model is not None else []
+            names = [n for n in names if n not in ("base_dir", "source")]
+            close = difflib.get_close_matches(str(loc[-1]), names, n=1)
+            hint = f" (did you mean '{'.'.join(str(p) for p in loc[:-1] + (close[0],))}'?)" if close else ""
+            lines.append(f"{source}: {key}: unknown key{hint}; valid keys here: {', '.join(names)}")
+        else:
+            got = err.get("input")
+            got_s = "" if isinstance(got, dict) else f" (got {got!r})"
+            lines.append(f"{source}: {key}: {err['msg']}{got_s}")
+    return "\n".join(lines)
+
+
+def apply_override(data: dict[str, Any], assignment: str, source: str = "--set") -> None:
+    """Apply one ``dotted.key=value`` override in place; the value is parsed as YAML."""
+    if "=" not in assignment:
+        raise ConfigError(f"{source} {assignment!r}: expected key=value, e.g. ilc.hidden=64")
+    key, raw = assignment.split("=", 1)
+    parts = [p for p in key.strip().split(".") if p]
+    if not parts:
+        raise ConfigError(f"{source} {assignment!r}: empty key")
+    try:
+        value = yaml.safe_load(raw)
+    except yaml.YAMLError:
+        value = raw
+    node = data
+    for p in parts[:-1]:
+        child = node.get(p)
+        if child is None:
+            child = node[p] = {}
+        if not isinstance(child, dict):
+            raise ConfigError(f"{source} {assignment!r}: '{p}' is not a section")
+        node = child
+    node[parts[-1]] = value
+
+
+def config_from_dict(data: dict[str, Any], source: str = "<config>", base_dir: Path | None = None) -> Config:
+    """Validate a config mapping; raise :class:`ConfigError` naming ``source`` and the key."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{source}: expected a mapping at the top level, got {type(data).__name__}")
+    try:
+        cfg = Config.model_validate({**data, "base_dir": base_dir or Path.cwd(), "source": source})
+    except ValidationError as exc:
+        raise ConfigError(_format_errors(exc, source)) from None
+    if isinstance(cfg.shaker, dict):
+        cfg.shaker_params()  # validates field names and values now, not at first use
+    return cfg
+
+
+def load_config(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Config:
+    """Read, override (``dotted.key=value`` strings) and validate a YAML config file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except FileNotFoundError:
+        raise ConfigError(f"{path}: config file not found") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a directory, expected a YAML config file") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{path}:{where}: not valid YAML ({getattr(exc, 'problem', exc)})") from None
+    data = copy.deepcopy(data) if data is not None else {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
+    for item in overrides:
+        apply_override(data, item)
+    return config_from_dict(data, source=str(path), base_dir=path.resolve().parent)

@@ -1,0 +1,134 @@
+"""One result type for every method and one writer for its run directory.
+
+A run directory holds ``config.yaml``, ``metrics.json``, ``drive.csv``, ``force.csv``, the PNG
+figures, ``report.md`` and (for methods that log to Rerun) ``run.rrd``. ``compare``, ``view`` and
+``export`` read run directories, never a method's internals.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from shaker_env.io import atomic_write_csv, atomic_write_json, atomic_write_text
+from shaker_env.metrics import evaluate, scalar_metrics
+from shaker_env.references import Reference
+
+
+@dataclass
+class RunResult:
+    """What every method returns.
+
+    Attributes:
+        method: ``"ilc"``, ``"twr"``, ``"optimal"``, ``"sac"``, ...
+        reference: the prepared reference (without the chosen offset).
+        offset_n: reference offset chosen by the method, N; the compared reference is
+            ``reference.force_n + offset_n``.
+        drive_v: the drive handed out, V (within the voltage limit, never exceeding the stroke).
+        force_n: the simulated shaker force for ``drive_v``, N.
+        displacement_m: the simulated moving-mass displacement, m.
+        history: one dict per iteration (at least ``iteration``, ``rmse_n``, ``opr_pct``, ``wall_s``).
+        wall_s: wall time of the whole method, s.
+        best_iteration: iteration that produced ``drive_v`` (0 for one-shot methods).
+        extra: method-specific scalars for metrics.json (certificates, budgets, ...).
+    """
+
+    method: str
+    reference: Reference
+    offset_n: float
+    drive_v: np.ndarray
+    force_n: np.ndarray
+    displacement_m: np.ndarray
+    history: list[dict[str, Any]] = field(default_factory=list)
+    wall_s: float = 0.0
+    best_iteration: int = 0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def compared_reference_n(self) -> np.ndarray:
+        """The reference exactly as compared: the prepared force plus the chosen offset, N."""
+        return self.reference.force_n + self.offset_n
+
+    @property
+    def t_s(self) -> np.ndarray:
+        """Sample times, s."""
+        return self.reference.t_s
+
+    def metrics(self, tolerance_n: float = 10.0) -> dict[str, Any]:
+        """All metrics of :func:`shaker_env.metrics.evaluate` plus peaks (arrays included)."""
+        m = evaluate(self.compared_reference_n, self.force_n, tolerance_n=tolerance_n, fs_hz=self.reference.fs_hz)
+        m["peak_displacement_m"] = float(np.max(np.abs(self.displacement_m)))
+        m["peak_voltage_v"] = float(np.max(np.abs(self.drive_v)))
+        m["reference_rms_n"] = float(np.sqrt(np.mean(self.compared_reference_n**2)))
+        return m
+
+
+def metrics_document(result: RunResult, tolerance_n: float = 10.0) -> dict[str, Any]:
+    """The content of ``metrics.json``."""
+    doc: dict[str, Any] = {"method": result.method}
+    doc.update(scalar_metrics(result.metrics(tolerance_n)))
+    doc.update(
+        best_iteration=int(result.best_iteration),
+        offset_n=float(result.offset_n),
+        wall_s=float(result.wall_s),
+        n_samples=int(result.drive_v.size),
+        fs_hz=float(result.reference.fs_hz),
+        tolerance_n=float(tolerance_n),
+    )
+    doc.update(result.extra)
+    doc["history"] = result.history
+    return doc
+
+
+def write_run(result: RunResult, config: Any, run_dir: str | Path, figures: bool = True) -> dict[str, Any]:
+    """Write a run directory for any method; returns the metrics document.
+
+    Args:
+        result: the method's result.
+        config: the resolved :class:`ilc_trainer.config.Config` (or a plain dict) to store.
+        run_dir: target folder (created).
+        figures: also write the PNG figures and ``report.md``.
+    """
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    cfg_dict = config.to_dict() if hasattr(config, "to_dict") else dict(config)
+    tolerance_n = float(cfg_dict.get("tolerance_n", 10.0))
+    atomic_write_text(run_dir / "config.yaml", yaml.safe_dump(cfg_dict, sort_keys=False))
+    doc = metrics_document(result, tolerance_n)
+    atomic_write_json(run_dir / "metrics.json", doc)
+    atomic_write_csv(run_dir / "drive.csv", {"t_s": result.t_s, "voltage_v": result.drive_v})
+    atomic_write_csv(
+        run_dir / "force.csv",
+        {
+            "t_s": result.t_s,
+            "reference_n": result.compared_reference_n,
+            "simulated_n": result.force_n,
+            "displacement_m": result.displacement_m,
+        },
+    )
+    if figures:
+        from ilc_trainer import figures as fig
+        from ilc_trainer import report
+
+        params = cfg_dict.get("shaker") if isinstance(cfg_dict.get("shaker"), dict) else {}
+        fig.write_figures(result, run_dir, stroke_m=float(params.get("stroke_m", 0.08)), tolerance_n=tolerance_n)
+        report.write_report(run_dir)
+    return doc
+
+
+def read_run(run_dir: str | Path) -> dict[str, Any]:
+    """Read a run directory's ``metrics.json`` and CSVs into plain arrays (for compare/view/export)."""
+    import json
+
+    run_dir = Path(run_dir)
+    metrics_path = run_dir / "metrics.json"
+    if not metrics_path.exists():
+        raise FileNotFoundError(f"{run_dir}: not a run directory (no metrics.json)")
+    metrics = json.loads(metrics_path.read_text())
+    force = np.genfromtxt(run_dir / "force.csv", delimiter=",", names=True)
+    drive = np.genfromtxt(run_dir / "drive.csv", delimiter=",", names=True)
+    return {"metrics": metrics, "force": force, "drive": drive, "dir": run_dir}

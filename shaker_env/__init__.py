@@ -1,0 +1,27 @@
+"""The shaker side of the project: model, limits, references, metrics and the Gymnasium env.
+
+Importing this package registers ``ShakerForce-v0``::
+
+    import gymnasium, shaker_env
+    gymnasium.register_envs(shaker_env)
+    env = gymnasium.make("ShakerForce-v0")
+    # or, without the import: gymnasium.make("shaker_env:ShakerForce-v0")
+"""
+
+from gymnasium.envs.registration import register, registry
+
+from shaker_env.metrics import evaluate
+from shaker_env.model import ShakerModel, SimResult
+from shaker_env.params import ShakerParams
+from shaker_env.references import Recording, Reference, prepare
+
+__all__ = ["ShakerParams", "ShakerModel", "SimResult", "Recording", "Reference", "prepare", "evaluate"]
+
+ENV_ID = "ShakerForce-v0"
+
+if ENV_ID not in registry:
+    register(
+        id=ENV_ID,
+        entry_point="shaker_env.env:ShakerForceEnv",
+        vector_entry_point="shaker_env.vector_env:ShakerForceVectorEnv",
+    )

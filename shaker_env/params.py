@@ -1,0 +1,108 @@
+"""Physical parameters of an inertial electrodynamic shaker (voltage-mode APS 400 by default).
+
+The field names double as YAML keys (``shaker:`` sections of every config and the files written by
+``python -m shaker_env.identify``), so they are a public contract: do not rename them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+
+@dataclass(frozen=True)
+class ShakerParams:
+    """Parameters of Eq. (1), G_A(s) = K_A s^2 / (s^2 + 2 xi_A omega_A s + omega_A^2) * 1 / (s + epsilon).
+
+    Defaults are the paper's identified APS 400 values (Section 3) and the device's limits.
+
+    Attributes:
+        k_a_n_per_v: transducer constant K_A in N/V (voltage mode, amplifier gain included).
+        omega_a_rad_s: suspension natural frequency omega_A in rad/s.
+        xi_a: suspension damping ratio xi_A (dimensionless, > 0).
+        epsilon_rad_s: low-pass pole epsilon in rad/s.
+        moving_mass_kg: reaction (moving) mass in kg; force = moving mass x acceleration.
+        stroke_m: half stroke in m; the moving mass must stay within +-stroke_m.
+        v_limit_v: amplifier input limit in V; drives are saturated at +-v_limit_v.
+    """
+
+    k_a_n_per_v: float = 4113.0
+    omega_a_rad_s: float = 15.02
+    xi_a: float = 0.23
+    epsilon_rad_s: float = 62.08
+    moving_mass_kg: float = 31.2
+    stroke_m: float = 0.08
+    v_limit_v: float = 5.0
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"ShakerParams.{f.name}: expected a number, got {value!r}")
+            if not math.isfinite(value) or value <= 0:
+                raise ValueError(f"ShakerParams.{f.name}: expected a finite value > 0, got {value!r}")
+            object.__setattr__(self, f.name, float(value))
+
+    # -- derived quantities -------------------------------------------------------------------
+    @property
+    def suspension_stiffness_n_per_m(self) -> float:
+        """Suspension stiffness k = m omega^2 in N/m."""
+        return self.moving_mass_kg * self.omega_a_rad_s**2
+
+    @property
+    def suspension_damping_n_s_per_m(self) -> float:
+        """Suspension viscous damping c = 2 xi omega m in N s/m."""
+        return 2.0 * self.xi_a * self.omega_a_rad_s * self.moving_mass_kg
+
+    def transfer_function(self, s: complex | Any) -> Any:
+        """Analytic G_A(s) in N/V of Eq. (1), for a scalar or array of complex frequencies s."""
+        w, xi, eps = self.omega_a_rad_s, self.xi_a, self.epsilon_rad_s
+        return self.k_a_n_per_v * s**2 / (s**2 + 2 * xi * w * s + w**2) / (s + eps)
+
+    # -- (de)serialisation ---------------------------------------------------------------------
+    def to_dict(self) -> dict[str, float]:
+        """The parameters as a plain ``{field: value}`` dict (YAML/JSON friendly)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], source: str = "ShakerParams") -> "ShakerParams":
+        """Build from a mapping; unknown keys raise ``ValueError`` naming ``source`` and the key."""
+        if not isinstance(data, dict):
+            raise ValueError(f"{source}: expected a mapping of ShakerParams fields, got {type(data).__name__}")
+        names = [f.name for f in dataclasses.fields(cls)]
+        unknown = [k for k in data if k not in names]
+        if unknown:
+            import difflib
+
+            hints = []
+            for k in unknown:
+                close = difflib.get_close_matches(str(k), names, n=1)
+                hints.append(f"{k!r}" + (f" (did you mean {close[0]!r}?)" if close else ""))
+            raise ValueError(f"{source}: unknown shaker parameter(s) {', '.join(hints)}; valid: {names}")
+        try:
+            return cls(**data)
+        except ValueError as exc:
+            raise ValueError(f"{source}: {exc}") from None
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> "ShakerParams":
+        """Read a YAML file of ``ShakerParams`` fields (missing fields keep their defaults)."""
+        path = Path(path)
+        try:
+            data = yaml.safe_load(path.read_text())
+        except FileNotFoundError:
+            raise FileNotFoundError(f"{path}: shaker parameter file not found") from None
+        except yaml.YAMLError as exc:
+            raise ValueError(f"{path}: not valid YAML ({exc})") from None
+        return cls.from_dict(data or {}, source=str(path))
+
+    def to_yaml(self, path: str | Path) -> None:
+        """Write the parameters as YAML, atomically."""
+        from shaker_env.io import atomic_write_text
+
+        atomic_write_text(path, yaml.safe_dump(self.to_dict(), sort_keys=False))
