@@ -1,0 +1,48 @@
+"""Command-line plumbing every method shares: ``--config``, ``--set``, ``--seed``, ``--out``, ``--rerun``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+from ilc_trainer.config import Config, ConfigError, load_config
+
+
+def add_common_args(parser: argparse.ArgumentParser, config_required: bool = True) -> None:
+    """Add the options every method's CLI accepts."""
+    parser.add_argument("--config", required=config_required, type=Path, help="experiment YAML (e.g. configs/exp13.yaml)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                        help="override a config key (dotted, value parsed as YAML); repeatable")
+    parser.add_argument("--seed", type=int, default=None, help="override the config's seed")
+    parser.add_argument("--out", type=Path, default=None, help="run directory (default: output.dir or runs/<name>)")
+    parser.add_argument("--rerun", choices=["save", "spawn", "connect", "off"], default=None,
+                        help="Rerun logging: save run.rrd (default), spawn a viewer, connect to one, or off")
+    parser.add_argument("--rerun-url", default=None, help="gRPC URL for --rerun connect")
+
+
+def config_from_args(args: argparse.Namespace) -> Config:
+    """Load the config and apply ``--set``, ``--seed``, ``--out`` and ``--rerun``."""
+    overrides = list(args.overrides)
+    if args.seed is not None:
+        overrides.append(f"seed={args.seed}")
+    if args.out is not None:
+        overrides.append(f"output.dir={args.out}")
+    if getattr(args, "rerun", None) is not None:
+        overrides.append(f"output.rerun={args.rerun}")
+    if getattr(args, "rerun_url", None) is not None:
+        overrides.append(f"output.rerun_url={args.rerun_url}")
+    return load_config(args.config, overrides)
+
+
+def run_cli(main: Callable[[], int]) -> int:
+    """Run ``main`` turning configuration and input errors into one clear line and exit code 2."""
+    try:
+        return main()
+    except (ConfigError, FileNotFoundError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
