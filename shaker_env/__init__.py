@@ -13,9 +13,20 @@ from gymnasium.envs.registration import register, registry
 from shaker_env.metrics import evaluate
 from shaker_env.model import ShakerModel, SimResult
 from shaker_env.params import ShakerParams
-from shaker_env.references import Recording, Reference, prepare
+from shaker_env.references import (
+    SYNTHETIC_KINDS,
+    Recording,
+    Reference,
+    ReferenceFileError,
+    load,
+    prepare,
+    synthetic,
+)
 
-__all__ = ["ShakerParams", "ShakerModel", "SimResult", "Recording", "Reference", "prepare", "evaluate"]
+__all__ = [
+    "ShakerParams", "ShakerModel", "SimResult", "Recording", "Reference", "ReferenceFileError",
+    "load", "prepare", "synthetic", "SYNTHETIC_KINDS", "evaluate",
+]
 
 ENV_ID = "ShakerForce-v0"
 

@@ -3,11 +3,48 @@
 A :class:`Recording` is what a file holds (per-foot forces at the insoles' rate); a
 :class:`Reference` is what every method replicates (the summed, zero-mean, resampled and padded
 force at the shaker's rate).
+
+Files (:func:`load` picks the reader from the content, not the extension):
+
+- :func:`load_loadsol`: the Novel Loadsol app's ASCII export (single-zone pairs, or 3-zone insoles
+  with IMU); lost Bluetooth packets are detected and interpolated.
+- :func:`load_csv`: ``t_s,force_n`` or ``t_s,left_n,right_n``.
+
+Bad files raise :class:`ReferenceFileError` (a ``ValueError``) naming the file, the line and what
+was expected.
+
+Synthetic references (:func:`synthetic`) stand in for the paper's 16 recordings (Table 1). They are
+generated per foot at the insoles' 100 Hz as a :class:`Recording` and then go through
+:func:`prepare`, exactly like real data. Amplitudes chosen (subject 77 kg, weight W = 755 N), with
+the shaker's capacity at the pace for orientation (min of |G| x 5 V and the +-8 cm stroke limit
+m_A w^2 x 0.08 m: about 68 N at 1 Hz, 192 N at 1.5 Hz, 394 N at 2 Hz, 616 N at 2.5 Hz; 36 N at
+0.75 Hz):
+
+==================  ===========================================  ==========  ==========
+kind                ``amplitude`` means                           "low"       "high"
+==================  ===========================================  ==========  ==========
+bouncing            first-harmonic load factor alpha_1 (x W)      0.10 (76 N) 0.40 (302 N)
+walking             scale on Young's (2001) load factors          (number only, default 1.0)
+static_random       RMS of the dynamic force / W                  0.04 (30 N) 0.12 (91 N)
+in_motion_random    alpha_1 of the paced part (x W)               0.10 (76 N) 0.40 (302 N)
+==================  ===========================================  ==========  ==========
+
+"low" bouncing stays within the shaker's capacity from 1.5 Hz up (at 1 Hz, 76 N is just above the
+68 N available, as the paper's Exp 1 struggled); "high" bouncing exceeds it at 1 and 1.5 Hz (the
+paper's Exp 2 and 4) and fits from 2 Hz. Walking at Young's load factors needs alpha_1 W = 170 N at
+1.5 Hz up to 402 N at 2.25 Hz, just within the capacity at each pace. Static random "low" (the main
+benchmark, Exp 13) is a 30 N RMS sway with content in 0.5-8 Hz; "high" (91 N RMS, peaks near
+300 N) exceeds the capacity below about 1.5 Hz. In-motion random "high" exceeds it at slow paces,
+as the paper's Exp 16 did.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from fractions import Fraction
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -86,12 +123,685 @@ def prepare(recording: Recording, fs_hz: float = 1000.0, pad_samples: int = 500)
         raise ValueError("prepare: the recording has fewer than 2 samples")
     if not np.all(np.isfinite(total)):
         raise ValueError("prepare: the recording contains NaN or infinite forces")
+    if not (math.isfinite(fs_hz) and fs_hz > 0 and math.isfinite(recording.fs_hz) and recording.fs_hz > 0):
+        raise ValueError(f"prepare: expected rates > 0 Hz, got fs_hz={fs_hz!r} and "
+                         f"recording.fs_hz={recording.fs_hz!r}")
     offset = float(np.mean(total))
     centred = total - offset
-    from fractions import Fraction
-
     ratio = Fraction(float(fs_hz) / float(recording.fs_hz)).limit_denominator(1000)
     resampled = signal.resample_poly(centred, ratio.numerator, ratio.denominator, padtype="line")
     meta = dict(recording.meta)
     meta.update(source_fs_hz=float(recording.fs_hz), n_dropouts=int(recording.n_dropouts))
     return Reference(pad(resampled, pad_samples), float(fs_hz), int(pad_samples), offset, meta)
+
+
+# -- reading files -------------------------------------------------------------------------------
+
+
+class ReferenceFileError(ValueError):
+    """A reference file that cannot be read as expected; the message names the file and the line.
+
+    Attributes:
+        path: the file, as given.
+        line: 1-based line number, or ``None`` where the problem is not one line's.
+    """
+
+    def __init__(self, path: str | Path, message: str, line: int | None = None) -> None:
+        self.path = str(path)
+        self.line = line
+        where = self.path if line is None else f"{self.path}: line {line}"
+        super().__init__(f"{where}: {message}")
+
+
+_LAYOUTS = ("a Loadsol ASCII export (line 4: units, starting with 'Time[secs]') "
+            "or a CSV with header t_s,force_n or t_s,left_n,right_n")
+
+
+def load(path: str | Path) -> Recording:
+    """Read a Loadsol ASCII export or a CSV, choosing the reader from the content (not the extension).
+
+    Raises:
+        ReferenceFileError: the file is unreadable, empty, of an unknown layout, or malformed.
+    """
+    lines = _read_lines(path)
+    if _is_csv(lines):
+        return _parse_csv(path, lines)
+    if _is_loadsol(lines):
+        return _parse_loadsol(path, lines)
+    raise ReferenceFileError(path, f"unknown layout: expected {_LAYOUTS}", line=1)
+
+
+def load_loadsol(path: str | Path) -> Recording:
+    """Read the Novel Loadsol app's ASCII export (single-zone or 3-zone insoles, with or without IMU).
+
+    Layout: line 1 recording name, line 2 ``comment ...``, line 3 channel names, line 4 units, then
+    tab-separated rows (trailing tabs ignored). Each device block has its own ``Time[secs]`` column;
+    a channel name without ``::`` is an insole total, ``::heel``/``::medial``/``::lateral`` are zones
+    (in any order), ``::xAcc`` ... ``::zGyro`` the IMU. Feet come from the device names' ``-L``/``-R``
+    suffix, else from their order (first = left). A file with a single insole puts it on its side
+    (left when unnamed) and zeros on the other.
+
+    Lost packets (zones ``-1.000`` with total ``0.000``; a single-zone total of ``-1.000``; a ``-``
+    cell) are interpolated linearly from the neighbouring samples of the same insole.
+    ``n_dropouts`` counts lost insole samples (both feet together; per foot in
+    ``meta["dropouts"]``). A zero total on its own is a foot in the air, not a loss. Missing IMU
+    cells are interpolated the same way (counted in ``meta["imu_dropouts"]``). An
+    ``End measurement[: comment]`` field after a row's data is recorded in ``meta["events"]``; the
+    row is kept.
+
+    The rate is estimated from the first time column (it repeats and jitters at the millisecond
+    resolution), and ``t_s`` is the regular grid ``t0 + i / fs_hz``; the raw column is kept in
+    ``meta["time_s"]``.
+
+    ``meta`` holds ``name``, ``comment``, ``channels``, ``units``, ``devices`` (side -> device name),
+    ``side_from`` ("name" or "order"), ``zones`` (side -> zone -> N array), ``imu`` (side -> channel
+    -> array in g or rad/s), ``dropouts``, ``imu_dropouts``, ``events``, ``time_s``, ``layout``,
+    ``format`` and ``source``.
+
+    Raises:
+        ReferenceFileError: naming the file and line (empty file, unknown channel or layout,
+            truncated row, non-numeric cell, non-monotonic time, insole without any valid sample).
+    """
+    return _parse_loadsol(path, _read_lines(path))
+
+
+def load_csv(path: str | Path) -> Recording:
+    """Read a CSV with header ``t_s,force_n`` (one total force) or ``t_s,left_n,right_n``.
+
+    The header is case-insensitive and may carry other columns, which are ignored (listed in
+    ``meta["ignored_columns"]``). For a single force column, ``left_n`` holds it and ``right_n`` is
+    zero. The rate comes from ``t_s`` as for Loadsol files; ``t_s`` is returned as the regular grid.
+
+    Raises:
+        ReferenceFileError: naming the file and line (empty file, missing or ambiguous columns,
+            truncated row, non-numeric cell, non-monotonic time).
+    """
+    return _parse_csv(path, _read_lines(path))
+
+
+def _read_lines(path: str | Path) -> list[str]:
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise ReferenceFileError(path, f"cannot read the file ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        text = raw.decode("latin-1")  # the app writes comments in the phone's code page
+    lines = text.splitlines()
+    if not any(line.strip() for line in lines):
+        raise ReferenceFileError(path, f"the file is empty: expected {_LAYOUTS}")
+    return lines
+
+
+def _first_content_line(lines: list[str]) -> int:
+    return next(i for i, line in enumerate(lines) if line.strip())
+
+
+def _is_csv(lines: list[str]) -> bool:
+    header = lines[_first_content_line(lines)]
+    return "," in header and "t_s" in [c.strip().lower() for c in header.split(",")]
+
+
+def _is_loadsol(lines: list[str]) -> bool:
+    return len(lines) >= 4 and lines[3].split("\t")[0].strip().lower().startswith("time")
+
+
+def _parse_row(path: str | Path, lineno: int, cells: list[str], names: list[str],
+               allow_dash: bool) -> list[float]:
+    """Floats of one row; ``-`` (a lost packet's cell) becomes NaN where ``allow_dash``."""
+    try:
+        values = [float(c) for c in cells]
+        if all(math.isfinite(v) for v in values):
+            return values
+    except ValueError:
+        pass
+    values = []
+    for col, (cell, name) in enumerate(zip(cells, names), start=1):
+        text = cell.strip()
+        if allow_dash and text == "-":
+            values.append(math.nan)
+            continue
+        try:
+            value = float(text)
+        except ValueError:
+            value = math.nan
+        if not math.isfinite(value):
+            what = "an empty cell" if not text else f"{text!r}"
+            raise ReferenceFileError(path, f"column {col} ({name!r}): {what} is not a finite number"
+                                     + (" (or '-' for a lost packet)" if allow_dash else ""), lineno)
+        values.append(value)
+    return values
+
+
+def _sampling_rate_hz(path: str | Path, t_s: np.ndarray, line_nos: np.ndarray, column: str) -> float:
+    """Rate from a time column that may repeat and jitter; checks it never goes backwards.
+
+    The estimate is (rows - 1) / span, rounded to whole hertz (to 3 significant digits below
+    10 Hz); it must agree with the median positive step, else rows are missing or the column is not
+    a time axis.
+    """
+    if t_s.size < 2:
+        raise ReferenceFileError(path, f"only {t_s.size} data row(s): need at least 2 samples")
+    steps = np.diff(t_s)
+    back = np.flatnonzero(steps < 0)
+    if back.size:
+        i = back[0] + 1
+        raise ReferenceFileError(
+            path, f"{column}: time goes backwards ({t_s[i]:g} s after {t_s[i - 1]:g} s); "
+            "expected a non-decreasing time column", int(line_nos[i]))
+    span_s = float(t_s[-1] - t_s[0])
+    if span_s <= 0:
+        raise ReferenceFileError(path, f"{column}: time does not advance (all rows at {t_s[0]:g} s)")
+    fs_span = (t_s.size - 1) / span_s
+    fs_step = 1.0 / float(np.median(steps[steps > 0]))
+    if abs(fs_step - fs_span) > 0.05 * fs_span:
+        raise ReferenceFileError(
+            path, f"{column}: irregular time column: {t_s.size} rows over {span_s:g} s give {fs_span:.4g} Hz "
+            f"but the typical step gives {fs_step:.4g} Hz (rows missing?); expected evenly sampled rows")
+    return float(round(fs_span)) if fs_span >= 10 else float(f"{fs_span:.3g}")
+
+
+def _fill_lost(values: np.ndarray, lost: np.ndarray) -> None:
+    """Linear interpolation over the sample index, in place (edges hold the nearest valid sample)."""
+    if lost.any():
+        idx = np.arange(values.size)
+        values[lost] = np.interp(idx[lost], idx[~lost], values[~lost])
+
+
+# Loadsol channel suffixes (after "::"); IMU names canonical as the app writes them.
+_ZONES = ("heel", "medial", "lateral")
+_IMU = ("xAcc", "yAcc", "zAcc", "xGyro", "yGyro", "zGyro")
+
+
+def _side_of(device: str) -> str | None:
+    name = device.strip().upper()
+    return "left" if name.endswith("-L") else "right" if name.endswith("-R") else None
+
+
+def _parse_loadsol(path: str | Path, lines: list[str]) -> Recording:
+    if not _is_loadsol(lines):
+        raise ReferenceFileError(path, "expected a Loadsol ASCII export: line 1 name, line 2 comment, "
+                                 "line 3 channel names, line 4 units starting with 'Time[secs]', then data",
+                                 line=min(len(lines), 4))
+    rec_name = lines[0].strip()
+    comment = lines[1].strip()
+    if comment.lower().startswith("comment"):
+        comment = comment[len("comment"):].strip()
+    units = [u.strip() for u in lines[3].split("\t")]
+    ncols = max(i for i, u in enumerate(units) if u) + 1
+    units = units[:ncols]
+    names = [n.strip() for n in lines[2].split("\t")][:ncols]
+    names += [""] * (ncols - len(names))
+
+    devices: dict[str, dict[str, Any]] = {}
+    time_cols: list[int] = []
+    for col, (name, unit) in enumerate(zip(names, units)):
+        if unit.lower().startswith("time"):
+            time_cols.append(col)
+            names[col] = names[col] or "time"
+            continue
+        if not name:
+            raise ReferenceFileError(path, f"column {col + 1} (unit {unit!r}) has no channel name", line=3)
+        device, sep, sub = name.partition("::")
+        dev = devices.setdefault(device, {"total": None, "zones": {}, "imu": {}})
+        imu = {s.lower(): s for s in _IMU}
+        if sub.lower() in imu:
+            slot, key = dev["imu"], imu[sub.lower()]
+        elif not sep or sub.lower() in _ZONES:
+            if "[n]" not in unit.lower():
+                raise ReferenceFileError(path, f"column {col + 1} ({name!r}): unit {unit!r}, "
+                                         "expected Force[N]", 4)
+            slot, key = (dev, "total") if not sep else (dev["zones"], sub.lower())
+        else:
+            raise ReferenceFileError(
+                path, f"column {col + 1}: unknown channel {name!r}; expected DEVICE (insole total), "
+                f"DEVICE::{{{','.join(_ZONES)}}} or DEVICE::{{{','.join(_IMU)}}}", line=3)
+        if slot.get(key) is not None:
+            raise ReferenceFileError(path, f"column {col + 1}: channel {name!r} appears twice", line=3)
+        slot[key] = col
+
+    insoles = [d for d, info in devices.items() if info["total"] is not None or info["zones"]]
+    if len(insoles) not in (1, 2):
+        raise ReferenceFileError(path, f"unknown layout: {len(insoles)} insoles "
+                                 f"({', '.join(insoles) or 'none'}); expected one or two devices with "
+                                 "force channels", line=3)
+    for d in insoles:
+        if devices[d]["total"] is None and len(devices[d]["zones"]) < len(_ZONES):
+            raise ReferenceFileError(path, f"insole {d!r} has neither a total column nor all of the zones "
+                                     f"{', '.join(_ZONES)}", line=3)
+    sides = [_side_of(d) for d in insoles]
+    if len(insoles) == 2 and set(sides) == {"left", "right"}:
+        by_side, side_from = dict(zip(sides, insoles)), "name"
+    elif len(insoles) == 2:
+        by_side, side_from = {"left": insoles[0], "right": insoles[1]}, "order"
+    else:
+        by_side, side_from = {sides[0] or "left": insoles[0]}, "name" if sides[0] else "order"
+
+    rows: list[list[float]] = []
+    line_nos: list[int] = []
+    events: list[dict[str, Any]] = []
+    for lineno, line in enumerate(lines[4:], start=5):
+        if not line.strip():
+            continue
+        fields = line.split("\t")
+        cells = fields[:ncols]
+        for extra in (f.strip() for f in fields[ncols:]):
+            if extra.lower().startswith("end measurement"):
+                events.append({"line": lineno, "row": len(rows), "text": extra})
+            elif extra:
+                raise ReferenceFileError(path, f"unexpected field {extra!r} after the {ncols} data columns "
+                                         "(only an 'End measurement' note may follow them)", lineno)
+        if len(cells) < ncols:
+            raise ReferenceFileError(path, f"truncated row: {len(cells)} of {ncols} values; expected {ncols} "
+                                     "tab-separated values (a number, or '-' for a lost packet)", lineno)
+        rows.append(_parse_row(path, lineno, cells, names, allow_dash=True))
+        line_nos.append(lineno)
+    if not rows:
+        raise ReferenceFileError(path, "no data rows after the 4 header lines", line=len(lines))
+    data = np.asarray(rows, dtype=float)
+    lnos = np.asarray(line_nos)
+
+    for c in time_cols:
+        if np.isnan(data[:, c]).any():
+            i = int(np.flatnonzero(np.isnan(data[:, c]))[0])
+            raise ReferenceFileError(path, f"column {c + 1} (time): '-' where a time is expected",
+                                     int(lnos[i]))
+    fs_hz = _sampling_rate_hz(path, data[:, 0], lnos, "column 1 (time)")
+    for c in time_cols[1:]:
+        _sampling_rate_hz(path, data[:, c], lnos, f"column {c + 1} (time)")
+
+    n = data.shape[0]
+    feet = {"left": np.zeros(n), "right": np.zeros(n)}
+    zones_out: dict[str, dict[str, np.ndarray]] = {}
+    imu_out: dict[str, dict[str, np.ndarray]] = {}
+    dropouts: dict[str, int] = {}
+    imu_dropouts: dict[str, int] = {}
+    for side, device in by_side.items():
+        info = devices[device]
+        zones = {z: data[:, c].copy() for z, c in info["zones"].items()}
+        total = data[:, info["total"]].copy() if info["total"] is not None else None
+        lost = np.zeros(n, dtype=bool) if total is None else np.isnan(total)
+        for z in zones.values():
+            lost |= np.isnan(z) | (z == -1.0)
+        if not zones:
+            lost |= total == -1.0
+        if lost.all():
+            raise ReferenceFileError(path, f"the {side} insole ({device!r}) holds no valid sample: "
+                                     "every row is a lost packet")
+        for z in zones.values():
+            _fill_lost(z, lost)
+        if total is None:
+            total = sum(zones[z] for z in _ZONES)
+        else:
+            _fill_lost(total, lost)
+        imu = {k: data[:, c].copy() for k, c in info["imu"].items()}
+        imu_lost = np.zeros(n, dtype=bool)
+        for values in imu.values():
+            missing = np.isnan(values)
+            imu_lost |= missing
+            if not missing.all():
+                _fill_lost(values, missing)
+        feet[side] = total
+        zones_out[side] = zones
+        imu_out[side] = imu
+        dropouts[side] = int(lost.sum())
+        imu_dropouts[side] = int(imu_lost.sum())
+
+    layout = "3-zone" if any(devices[d]["zones"] for d in insoles) else "single-zone"
+    if any(devices[d]["imu"] for d in devices):
+        layout += "+imu"
+    meta = {"source": str(path), "format": "loadsol", "layout": layout, "name": rec_name, "comment": comment,
+            "channels": [names[c] for c in range(ncols) if c not in time_cols], "units": units,
+            "devices": by_side,
+            "side_from": side_from, "zones": zones_out, "imu": imu_out, "dropouts": dropouts,
+            "imu_dropouts": imu_dropouts, "events": events, "time_s": data[:, 0].copy()}
+    t_s = data[0, 0] + np.arange(n) / fs_hz
+    return Recording(t_s, feet["left"], feet["right"], fs_hz, sum(dropouts.values()), meta)
+
+
+def _parse_csv(path: str | Path, lines: list[str]) -> Recording:
+    h = _first_content_line(lines)
+    cols = [c.strip().lower() for c in lines[h].split(",")]
+    expected = "expected a header t_s,force_n or t_s,left_n,right_n (any case)"
+    has_force, has_pair = "force_n" in cols, "left_n" in cols and "right_n" in cols
+    if "t_s" not in cols or has_force == has_pair:
+        if has_force and has_pair:
+            problem = "both force_n and left_n,right_n"
+        else:
+            missing = [c for c in ("t_s",) if c not in cols]
+            if not has_force:
+                missing += ["force_n"] if not ({"left_n", "right_n"} & set(cols)) else \
+                    [c for c in ("left_n", "right_n") if c not in cols]
+            problem = "missing column(s) " + ", ".join(missing)
+        raise ReferenceFileError(path, f"header {lines[h].strip()!r}: {problem}; {expected}", h + 1)
+    dup = sorted({c for c in cols if c and cols.count(c) > 1})
+    if dup:
+        raise ReferenceFileError(path, f"header: column(s) {', '.join(dup)} appear twice", h + 1)
+    wanted = ["t_s", "force_n"] if has_force else ["t_s", "left_n", "right_n"]
+    idx = [cols.index(w) for w in wanted]
+
+    rows: list[list[float]] = []
+    line_nos: list[int] = []
+    for lineno, line in enumerate(lines[h + 1:], start=h + 2):
+        if not line.strip():
+            continue
+        fields = line.split(",")
+        if len(fields) < len(cols):
+            raise ReferenceFileError(path, f"truncated row: {len(fields)} of {len(cols)} comma-separated "
+                                     f"values (header: {','.join(cols)})", lineno)
+        if any(f.strip() for f in fields[len(cols):]):
+            raise ReferenceFileError(path, f"{len(fields)} values but the header has {len(cols)} columns",
+                                     lineno)
+        rows.append(_parse_row(path, lineno, [fields[i] for i in idx], wanted, allow_dash=False))
+        line_nos.append(lineno)
+    if not rows:
+        raise ReferenceFileError(path, "no data rows after the header", h + 1)
+    data = np.asarray(rows, dtype=float)
+    fs_hz = _sampling_rate_hz(path, data[:, 0], np.asarray(line_nos), "t_s")
+    n = data.shape[0]
+    left, right = (data[:, 1], np.zeros(n)) if has_force else (data[:, 1], data[:, 2])
+    meta = {"source": str(path), "format": "csv", "layout": ",".join(wanted), "columns": cols,
+            "ignored_columns": [c for c in cols if c not in wanted], "time_s": data[:, 0].copy()}
+    return Recording(data[0, 0] + np.arange(n) / fs_hz, left, right, fs_hz, 0, meta)
+
+
+# -- synthetic references ------------------------------------------------------------------------
+
+#: Rate the synthetic insoles record at, Hz (the paper's Loadsol rate).
+INSOLE_FS_HZ = 100.0
+GRAVITY_M_S2 = 9.81
+
+#: The paper's Table 1 experiment types, as accepted by :func:`synthetic`.
+SYNTHETIC_KINDS = ("bouncing", "walking", "static_random", "in_motion_random")
+
+#: The "low"/"high" presets of ``amplitude`` (meaning per kind: see the module docstring's table).
+AMPLITUDES: dict[str, dict[str, float]] = {
+    "bouncing": {"low": 0.10, "high": 0.40},
+    "static_random": {"low": 0.04, "high": 0.12},
+    "in_motion_random": {"low": 0.10, "high": 0.40},
+}
+
+#: Bouncing (and in-motion) harmonics 1-3 relative to alpha_1, and their nominal phases, rad.
+BOUNCING_HARMONICS = (1.0, 0.25, 0.10)
+BOUNCING_PHASES_RAD = (0.0, -math.pi / 2, math.pi)
+#: Nominal phases of the four walking harmonics, rad (each recording scatters them by 0.2 rad RMS).
+WALKING_PHASES_RAD = (0.0, -math.pi / 2, math.pi, math.pi / 2)
+
+_PHASE_SCATTER_RAD = 0.2
+_SWAY_BAND_HZ = (0.1, 0.5)  # weight shifting between the feet; it cancels in the sum
+_SWAY_OF_WEIGHT = 0.05
+
+
+def young_walking_factors(pace_hz: float) -> tuple[float, float, float, float]:
+    """Young's (2001) mean dynamic load factors of harmonics 1-4 at step frequency ``pace_hz`` (f).
+
+    r_1 = 0.41 (f - 0.95), r_2 = 0.069 + 0.0056 (2f), r_3 = 0.033 + 0.0064 (3f),
+    r_4 = 0.013 + 0.0065 (4f): e.g. (0.226, 0.086, 0.062, 0.052) at 1.5 Hz, (0.533, 0.094, 0.076,
+    0.072) at 2.25 Hz.
+    """
+    f = float(pace_hz)
+    return (0.41 * (f - 0.95), 0.069 + 0.0056 * 2 * f, 0.033 + 0.0064 * 3 * f, 0.013 + 0.0065 * 4 * f)
+
+
+# Parameter checks: each returns the normalised value or raises ValueError saying what was expected.
+def _number(lo: float, hi: float) -> Callable[[Any], float]:
+    def check(value: Any) -> float:
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) \
+                or not math.isfinite(value) or not lo <= value <= hi:
+            raise ValueError(f"expected a number in [{lo:g}, {hi:g}]")
+        return float(value)
+    return check
+
+
+def _pair(lo: float, hi: float) -> Callable[[Any], tuple[float, float]]:
+    def check(value: Any) -> tuple[float, float]:
+        expected = f"expected [low, high] with {lo:g} <= low < high <= {hi:g}"
+        if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 2:
+            raise ValueError(expected)
+        try:
+            a, b = (_number(lo, hi)(v) for v in value)
+        except ValueError:
+            raise ValueError(expected) from None
+        if not a < b:
+            raise ValueError(expected)
+        return a, b
+    return check
+
+
+def _amplitude(kind: str, hi: float) -> Callable[[Any], float | str]:
+    presets = AMPLITUDES.get(kind, {})
+
+    def check(value: Any) -> float | str:
+        if isinstance(value, str) and value in presets:
+            return value
+        try:
+            return _number(0.0, hi)(value)
+        except ValueError:
+            words = " or ".join(f"'{p}'" for p in presets)
+            raise ValueError(f"expected {words + ' or ' if words else ''}a number in [0, {hi:g}]") from None
+    return check
+
+
+_COMMON: dict[str, tuple[Any, Callable[[Any], Any]]] = {
+    "duration_s": (20.0, _number(1.0, 3600.0)),
+    "mass_kg": (77.0, _number(20.0, 300.0)),
+    "noise_n": (2.0, _number(0.0, 100.0)),
+    "ramp_s": (1.0, _number(0.0, 30.0)),
+}
+_PARAMS: dict[str, dict[str, tuple[Any, Callable[[Any], Any]]]] = {
+    "bouncing": {"pace_hz": (2.0, _number(0.5, 4.0)), "amplitude": ("low", _amplitude("bouncing", 0.8)),
+                 "pace_jitter": (0.03, _number(0.0, 0.3)), "amplitude_jitter": (0.10, _number(0.0, 0.5))},
+    "walking": {"pace_hz": (1.75, _number(1.0, 3.0)), "amplitude": (1.0, _amplitude("walking", 2.0)),
+                "pace_jitter": (0.03, _number(0.0, 0.3)), "amplitude_jitter": (0.08, _number(0.0, 0.5))},
+    "static_random": {"amplitude": ("low", _amplitude("static_random", 0.5)),
+                      "band_hz": ((0.5, 8.0), _pair(0.05, 45.0))},
+    "in_motion_random": {"amplitude": ("low", _amplitude("in_motion_random", 0.8)),
+                         "pace_range_hz": ((1.0, 2.5), _pair(0.5, 4.0)),
+                         "band_hz": ((0.5, 8.0), _pair(0.05, 45.0)),
+                         "amplitude_jitter": (0.25, _number(0.0, 0.5))},
+}
+
+
+def synthetic_parameters(kind: str) -> dict[str, Any]:
+    """The parameters ``synthetic(kind, ...)`` accepts, with their defaults."""
+    _check_kind(kind)
+    return {name: default for name, (default, _) in {**_PARAMS[kind], **_COMMON}.items()}
+
+
+def _check_kind(kind: Any) -> None:
+    if kind not in SYNTHETIC_KINDS:
+        raise ValueError(f"synthetic: unknown kind {kind!r} (valid: {', '.join(SYNTHETIC_KINDS)})")
+
+
+def _resolve(kind: str, params: dict[str, Any]) -> dict[str, Any]:
+    spec = {**_PARAMS[kind], **_COMMON}
+    for name in params:
+        if name not in spec:
+            raise ValueError(f"synthetic({kind!r}): unknown parameter {name!r} (valid: {', '.join(spec)})")
+    out = {}
+    for name, (default, check) in spec.items():
+        value = params.get(name, default)
+        try:
+            out[name] = check(value)
+        except ValueError as exc:
+            raise ValueError(f"synthetic({kind!r}): {name}={value!r} is invalid: {exc}") from None
+    if out["ramp_s"] > out["duration_s"] / 2:
+        raise ValueError(f"synthetic({kind!r}): ramp_s={out['ramp_s']:g} is invalid: expected at most "
+                         f"half of duration_s={out['duration_s']:g}")
+    return out
+
+
+def synthetic(kind: str, seed: int = 0, fs_hz: float = 1000.0, pad_samples: int = 500,
+              **params: Any) -> Reference:
+    """A synthetic stand-in for one of the paper's recordings (Table 1), prepared like real data.
+
+    Per-foot forces are generated at the insoles' 100 Hz as a :class:`Recording` (with insole
+    noise, clipped at 0 N as an insole reads) and then go through :func:`prepare` (sum of the
+    feet, mean removed, resampled to ``fs_hz``, ``pad_samples`` zeros at both ends). Everything
+    random comes from ``numpy.random.default_rng(seed)``: the same seed gives the same reference.
+    Nobody makes two identical steps: every cycle gets its own period and amplitude.
+
+    Kinds and their parameters (defaults in brackets; :func:`synthetic_parameters` lists them):
+
+    - ``"bouncing"``: both feet on the ground, knees bending at ``pace_hz`` [2.0] (0.5-4 Hz; the
+      paper used 1-2.5). F = W (1 + a_i alpha_1 sum_h c_h sin(2 pi h phi + theta_h)) with
+      harmonics c = (1, 0.25, 0.10); ``amplitude`` ["low"] is alpha_1: "low" 0.10, "high" 0.40,
+      or a number in [0, 0.8]. Cycle periods scatter by ``pace_jitter`` [0.03] (relative SD),
+      cycle amplitudes a_i by ``amplitude_jitter`` [0.10].
+    - ``"walking"``: the Fourier-series model with Young's (2001) load factors
+      (:func:`young_walking_factors`) at step frequency ``pace_hz`` [1.75] (1-3 Hz);
+      ``amplitude`` [1.0] scales all four factors. The feet alternate (one carries the load in
+      single support, both share it around each heel strike); the sum follows the model.
+      ``pace_jitter`` [0.03], ``amplitude_jitter`` [0.08].
+    - ``"static_random"``: feet stay on the ground; the dynamic force is white noise band-limited
+      to ``band_hz`` [(0.5, 8.0)] (4th-order Butterworth, forward-backward) with RMS
+      ``amplitude`` x W: "low" 0.04 (30 N at 77 kg), "high" 0.12 (91 N), or a number in [0, 0.5].
+      Weight also shifts slowly between the feet (cancelling in the sum).
+    - ``"in_motion_random"``: moving at a random, non-constant pace: per-cycle pace wanders
+      within ``pace_range_hz`` [(1.0, 2.5)], bouncing harmonics with ``amplitude`` as alpha_1
+      ("low" 0.10, "high" 0.40) and ``amplitude_jitter`` [0.25], plus band-limited random force
+      in ``band_hz`` [(0.5, 8.0)] of RMS alpha_1 W / 4; the feet alternate.
+
+    Common parameters: ``duration_s`` [20.0] (1-3600 s), ``mass_kg`` [77.0] (W = mass_kg x 9.81),
+    ``noise_n`` [2.0] (insole noise, N RMS per foot), ``ramp_s`` [1.0] (the motion fades in and
+    out over this time, so the reference starts and ends near 0 N like a person at rest; at most
+    half of ``duration_s``).
+
+    Args:
+        kind: one of :data:`SYNTHETIC_KINDS`.
+        seed: integer >= 0 seeding the generator.
+        fs_hz: rate of the returned reference, Hz.
+        pad_samples: zeros added at both ends of the returned reference.
+        **params: the kind's parameters above.
+
+    Returns:
+        The prepared :class:`Reference`; ``meta`` holds ``kind``, ``seed``, ``params`` (all, with
+        defaults), ``amplitude_factor`` (the preset resolved to its number) and ``source``
+        ("synthetic").
+
+    Raises:
+        ValueError: unknown kind or parameter, or an invalid value; the message names it and what
+            is valid.
+    """
+    _check_kind(kind)
+    p = _resolve(kind, params)
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"synthetic({kind!r}): seed={seed!r} is invalid: expected an integer >= 0")
+    amplitude = p.get("amplitude")
+    factor = AMPLITUDES[kind][amplitude] if isinstance(amplitude, str) else amplitude
+    rng = np.random.default_rng(int(seed))
+    n = round(p["duration_s"] * INSOLE_FS_HZ)
+    t_s = np.arange(n) / INSOLE_FS_HZ
+    weight_n = p["mass_kg"] * GRAVITY_M_S2
+    ramp = _fade(n, p["ramp_s"])
+    left, right = _GENERATORS[kind](rng, t_s, p, factor, weight_n, ramp)
+    left = np.clip(left + p["noise_n"] * rng.standard_normal(n), 0.0, None)
+    right = np.clip(right + p["noise_n"] * rng.standard_normal(n), 0.0, None)
+    meta = {"source": "synthetic", "kind": kind, "seed": int(seed), "amplitude_factor": factor,
+            "params": {k: list(v) if isinstance(v, tuple) else v for k, v in p.items()},
+            "name": f"synthetic {kind}"}
+    return prepare(Recording(t_s, left, right, INSOLE_FS_HZ, 0, meta), fs_hz=fs_hz, pad_samples=pad_samples)
+
+
+def _fade(n: int, ramp_s: float) -> np.ndarray:
+    """1 with raised-cosine fades over ``ramp_s`` at both ends."""
+    w = np.ones(n)
+    k = round(ramp_s * INSOLE_FS_HZ)
+    if k:
+        rise = 0.5 - 0.5 * np.cos(np.pi * np.arange(k) / k)
+        w[:k], w[n - k:] = rise, rise[::-1]
+    return w
+
+
+def _band_noise(rng: np.random.Generator, n: int, band_hz: tuple[float, float], rms_n: float,
+                order: int = 4) -> np.ndarray:
+    """White noise band-limited by a forward-backward Butterworth band-pass, scaled to ``rms_n``."""
+    sos = signal.butter(order, band_hz, btype="bandpass", fs=INSOLE_FS_HZ, output="sos")
+    x = signal.sosfiltfilt(sos, rng.standard_normal(n))
+    return x * (rms_n / np.std(x))
+
+
+def _paced(rng: np.random.Generator, t_s: np.ndarray, freqs_hz: np.ndarray, amplitude_jitter: float,
+           factors: tuple[float, ...], nominal_phases: tuple[float, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Phase (in cycles) and dynamic load factor of a periodic motion, cycle by cycle.
+
+    Cycle i lasts 1 / freqs_hz[i] and has gain 1 + amplitude_jitter x N(0, 1) (interpolated over
+    the phase so the force stays continuous); the recording starts at a random point of a cycle and
+    the harmonics' phases scatter around ``nominal_phases``.
+    """
+    gains = np.clip(1.0 + amplitude_jitter * rng.standard_normal(freqs_hz.size), 0.2, None)
+    thetas = np.asarray(nominal_phases) + _PHASE_SCATTER_RAD * rng.standard_normal(len(nominal_phases))
+    bounds_s = np.concatenate([[0.0], np.cumsum(1.0 / freqs_hz)]) - rng.uniform() / freqs_hz[0]
+    if bounds_s[-1] < t_s[-1]:  # the callers draw enough cycles; this would be a bug here
+        raise RuntimeError("synthetic: not enough cycles drawn to cover the duration")
+    phase = np.interp(t_s, bounds_s, np.arange(bounds_s.size, dtype=float))
+    gain = np.interp(phase, np.arange(gains.size) + 0.5, gains)
+    dlf = gain * sum(r * np.sin(2 * np.pi * h * phase + th)
+                     for h, (r, th) in enumerate(zip(factors, thetas, strict=True), start=1))
+    return phase, dlf
+
+
+def _steady_pace(rng: np.random.Generator, duration_s: float, pace_hz: float, jitter: float) -> np.ndarray:
+    """Per-cycle frequencies scattering by ``jitter`` (relative SD, clipped to +-30 %) around ``pace_hz``."""
+    m = math.ceil(duration_s * pace_hz * 1.5) + 4  # enough cycles even when all are short
+    return pace_hz * np.clip(1.0 + jitter * rng.standard_normal(m), 0.7, 1.3)
+
+
+def _wandering_pace(rng: np.random.Generator, duration_s: float, lo_hz: float, hi_hz: float) -> np.ndarray:
+    """Per-cycle frequencies wandering (mean-reverting, AR(1)) within [lo_hz, hi_hz]."""
+    m = math.ceil(duration_s * hi_hz * 1.2) + 4  # every cycle is at least 1 / hi_hz long
+    wander = signal.lfilter([0.35], [1.0, -0.85], rng.standard_normal(m))
+    return (lo_hz + hi_hz) / 2 + (hi_hz - lo_hz) / 2 * np.clip(wander, -1.0, 1.0)
+
+
+def _standing_feet(rng: np.random.Generator, total_n: np.ndarray,
+                   weight_n: float) -> tuple[np.ndarray, np.ndarray]:
+    sway = _band_noise(rng, total_n.size, _SWAY_BAND_HZ, _SWAY_OF_WEIGHT * weight_n, order=2)
+    return total_n / 2 + sway, total_n / 2 - sway
+
+
+def _alternating_feet(total_n: np.ndarray, phase: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    # One step per cycle: the left foot carries even steps, the right odd ones; both share around
+    # the change of support.
+    share = np.clip(0.5 + 0.8 * np.cos(np.pi * phase), 0.0, 1.0)
+    return total_n * share, total_n * (1.0 - share)
+
+
+_Feet = tuple[np.ndarray, np.ndarray]
+
+
+def _gen_bouncing(rng: np.random.Generator, t_s: np.ndarray, p: dict[str, Any], factor: float,
+                  weight_n: float, ramp: np.ndarray) -> _Feet:
+    freqs = _steady_pace(rng, t_s[-1], p["pace_hz"], p["pace_jitter"])
+    factors = tuple(factor * c for c in BOUNCING_HARMONICS)
+    _, dlf = _paced(rng, t_s, freqs, p["amplitude_jitter"], factors, BOUNCING_PHASES_RAD)
+    return _standing_feet(rng, weight_n * (1.0 + ramp * dlf), weight_n)
+
+
+def _gen_walking(rng: np.random.Generator, t_s: np.ndarray, p: dict[str, Any], factor: float,
+                 weight_n: float, ramp: np.ndarray) -> _Feet:
+    freqs = _steady_pace(rng, t_s[-1], p["pace_hz"], p["pace_jitter"])
+    factors = tuple(factor * r for r in young_walking_factors(p["pace_hz"]))
+    phase, dlf = _paced(rng, t_s, freqs, p["amplitude_jitter"], factors, WALKING_PHASES_RAD)
+    return _alternating_feet(weight_n * (1.0 + ramp * dlf), phase)
+
+
+def _gen_static_random(rng: np.random.Generator, t_s: np.ndarray, p: dict[str, Any], factor: float,
+                       weight_n: float, ramp: np.ndarray) -> _Feet:
+    dynamic_n = _band_noise(rng, t_s.size, p["band_hz"], factor * weight_n)
+    return _standing_feet(rng, weight_n + ramp * dynamic_n, weight_n)
+
+
+def _gen_in_motion_random(rng: np.random.Generator, t_s: np.ndarray, p: dict[str, Any], factor: float,
+                          weight_n: float, ramp: np.ndarray) -> _Feet:
+    freqs = _wandering_pace(rng, t_s[-1], *p["pace_range_hz"])
+    factors = tuple(factor * c for c in BOUNCING_HARMONICS)
+    phase, dlf = _paced(rng, t_s, freqs, p["amplitude_jitter"], factors, BOUNCING_PHASES_RAD)
+    random_n = _band_noise(rng, t_s.size, p["band_hz"], factor * weight_n / 4)
+    return _alternating_feet(weight_n * (1.0 + ramp * dlf) + ramp * random_n, phase)
+
+
+_GENERATORS: dict[str, Callable[..., _Feet]] = {
+    "bouncing": _gen_bouncing, "walking": _gen_walking, "static_random": _gen_static_random,
+    "in_motion_random": _gen_in_motion_random}

@@ -1,0 +1,398 @@
+"""References: Loadsol and CSV files, preparation, and the synthetic generators."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from shaker_env.metrics import magnitude_spectra
+from shaker_env.references import (
+    AMPLITUDES,
+    SYNTHETIC_KINDS,
+    Recording,
+    ReferenceFileError,
+    load,
+    load_csv,
+    load_loadsol,
+    prepare,
+    synthetic,
+    synthetic_parameters,
+)
+
+DATA = Path(__file__).parent / "data" / "loadsol"
+REAL = DATA / "loadsol_3zone_imu_standing.txt"
+HEADER_LINES = 4
+
+
+def _raw_rows(path: Path) -> list[list[str]]:
+    """The data rows of a Loadsol file as strings, split independently of the loader."""
+    lines = path.read_text().splitlines()[HEADER_LINES:]
+    return [line.split("\t") for line in lines if line.strip()]
+
+
+# -- Loadsol: the real 3-zone export -------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def real():
+    return load_loadsol(REAL)
+
+
+def test_real_export_layout(real):
+    rows = _raw_rows(REAL)
+    assert real.fs_hz == 200.0
+    assert real.t_s.size == len(rows) == 1094
+    assert np.allclose(np.diff(real.t_s), 1 / 200)
+    # 2 insoles x (3 zones + total + 6 IMU channels); the 4 time columns are not channels.
+    assert len(real.meta["channels"]) == 20
+    assert real.meta["devices"] == {"left": "PGV247-L", "right": "PGV244-R"}
+    assert real.meta["side_from"] == "name"
+    assert real.meta["comment"] == "test_poids"
+    assert real.meta["layout"] == "3-zone+imu"
+    assert set(real.meta["zones"]["right"]) == {"heel", "medial", "lateral"}
+    assert set(real.meta["imu"]["left"]) == {"xAcc", "yAcc", "zAcc", "xGyro", "yGyro", "zGyro"}
+
+
+def test_real_export_values_and_zone_order(real):
+    first = _raw_rows(REAL)[0]
+    assert real.left_n[0] == pytest.approx(float(first[4]))
+    assert real.meta["zones"]["left"]["heel"][0] == pytest.approx(float(first[1]))
+    # The right insole lists its zones lateral, medial, heel.
+    right = real.meta["zones"]["right"]
+    assert (right["lateral"][0], right["medial"][0], right["heel"][0]) == pytest.approx(
+        (float(first[13]), float(first[14]), float(first[15])))
+    assert real.right_n[0] == pytest.approx(float(first[16]))
+    assert real.total_n[0] == pytest.approx(float(first[4]) + float(first[16]))
+
+
+def test_real_export_dropouts_found_and_interpolated(real):
+    rows = _raw_rows(REAL)
+    lost_right = np.array([r[13] == "-1.000" for r in rows])
+    lost_left = np.array([r[1] == "-1.000" for r in rows])
+    assert lost_right[45:56].all() and lost_right.sum() > 100 and lost_left.sum() > 50
+    # The raw file really has the lost-packet pattern the loader must catch.
+    assert all(rows[i][16] == "0.000" and rows[i][18] == "-" for i in np.flatnonzero(lost_right))
+    assert real.meta["dropouts"] == {"left": int(lost_left.sum()), "right": int(lost_right.sum())}
+    assert real.n_dropouts == lost_left.sum() + lost_right.sum()
+
+    for side in ("left", "right"):
+        for zone in real.meta["zones"][side].values():
+            assert np.all(zone > 0)  # no -1.000 left
+        for imu in real.meta["imu"][side].values():
+            assert np.all(np.isfinite(imu))
+    assert np.all(real.left_n > 100) and np.all(real.right_n > 100)  # no 0.000 left
+
+    # Linear interpolation between the valid neighbours of the first lost run (rows 45..55).
+    valid_before, valid_after = float(rows[44][16]), float(rows[56][16])
+    expected = np.interp(np.arange(45, 56), [44, 56], [valid_before, valid_after])
+    assert real.right_n[45:56] == pytest.approx(expected)
+
+
+def test_real_export_end_measurement_row_is_kept(real):
+    rows = _raw_rows(REAL)
+    index = next(i for i, r in enumerate(rows) if any(c.startswith("End measurement") for c in r))
+    assert real.meta["events"] == [{"line": index + HEADER_LINES + 1, "row": index,
+                                    "text": "End measurement: test_poids"}]
+    assert real.left_n[index] == pytest.approx(float(rows[index][4]))
+    assert real.right_n[index] == pytest.approx(float(rows[index][16]))
+
+
+def test_real_export_through_load_and_prepare(real):
+    ref = prepare(load(REAL), fs_hz=1000.0, pad_samples=100)
+    assert ref.removed_offset_n == pytest.approx(np.mean(real.total_n))
+    assert ref.force_n.size == real.t_s.size * 5 + 200
+    assert ref.meta["source_fs_hz"] == 200.0 and ref.meta["n_dropouts"] == real.n_dropouts
+
+
+# -- Loadsol: a small single-zone file -----------------------------------------------------------
+
+
+def _single_zone(tmp_path: Path, names=("PGV1-L", "PGV2-R"), n=300, rows_override=None) -> Path:
+    """A single-zone pair export at 100 Hz: t, F_left, t, F_right with trailing tabs."""
+    t = np.arange(n) / 100
+    t_file = t.copy()
+    t_file[10] = t_file[11]  # the app's time column repeats and jitters
+    left = 400 + 100 * np.sin(2 * np.pi * 1.5 * t)
+    right = 350 - 100 * np.sin(2 * np.pi * 1.5 * t)
+    lines = ["loadapp_single.loadflux", "comment single zone", f"\t{names[0]}\t\t{names[1]}\t\t",
+             "Time[secs]\tForce[N]\tTime[secs]\tForce[N]\t"]
+    rows = [f"{a:.3f}\t{b:.3f}\t{a:.3f}\t{c:.3f}\t\t" for a, b, c in zip(t_file, left, right)]
+    for i, text in (rows_override or {}).items():
+        rows[i] = text
+    path = tmp_path / "single.txt"
+    path.write_text("\n".join(lines + rows) + "\n")
+    return path
+
+
+def test_single_zone_pair(tmp_path):
+    path = _single_zone(tmp_path, rows_override={
+        20: "0.200\t-\t0.200\t300.000\t\t",       # lost packet on the left
+        21: "0.210\t-1.000\t0.210\t0.000\t\t",    # lost (sentinel) on the left, right foot in the air
+    })
+    rec = load_loadsol(path)
+    assert rec.fs_hz == 100.0 and rec.t_s.size == 300
+    assert rec.meta["layout"] == "single-zone" and rec.meta["comment"] == "single zone"
+    assert rec.meta["dropouts"] == {"left": 2, "right": 0} and rec.n_dropouts == 2
+    assert rec.left_n[20:22] == pytest.approx(np.interp([20, 21], [19, 22], rec.left_n[[19, 22]]))
+    assert rec.right_n[21] == 0.0  # a zero total is a foot in the air, not a loss
+    assert rec.right_n[5] == pytest.approx(350 - 100 * np.sin(2 * np.pi * 1.5 * 0.05), abs=1e-3)
+
+
+def test_feet_from_device_names_else_order(tmp_path):
+    swapped = load_loadsol(_single_zone(tmp_path, names=("PGV2-R", "PGV1-L")))
+    assert swapped.meta["devices"] == {"left": "PGV1-L", "right": "PGV2-R"}
+    assert swapped.left_n[0] == pytest.approx(350.0)  # the second column block
+    unnamed = load_loadsol(_single_zone(tmp_path, names=("insoleA", "insoleB")))
+    assert unnamed.meta["side_from"] == "order" and unnamed.left_n[0] == pytest.approx(400.0)
+
+
+# -- bad files -----------------------------------------------------------------------------------
+
+
+def _real_lines(n: int = 30) -> list[str]:
+    return REAL.read_text().splitlines()[:n]
+
+
+def _mutated(tmp_path: Path, line_no: int, edit) -> Path:
+    lines = _real_lines()
+    lines[line_no - 1] = edit(lines[line_no - 1])
+    path = tmp_path / "bad.txt"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+@pytest.mark.parametrize("line_no, edit, words", [
+    (12, lambda s: "\t".join(s.split("\t")[:9]), "truncated row"),
+    (13, lambda s: s.replace("107.500", "1O7.500", 1), "not a finite number"),
+    (14, lambda s: "0.001" + s[5:], "backwards"),
+    (15, lambda s: s.rstrip("\t") + "\tstray note\t", "unexpected field"),
+    (3, lambda s: s.replace("PGV247-L::heel", "PGV247-L::toe"), "unknown channel"),
+])
+def test_bad_loadsol_rows_name_file_and_line(tmp_path, line_no, edit, words):
+    path = _mutated(tmp_path, line_no, edit)
+    with pytest.raises(ReferenceFileError) as info:
+        load(path)
+    message = str(info.value)
+    assert str(path) in message and f"line {line_no}" in message and words in message
+    assert info.value.line == line_no and isinstance(info.value, ValueError)
+
+
+def test_bad_files_without_a_line(tmp_path):
+    empty = tmp_path / "empty.txt"
+    empty.write_text("\n  \n")
+    with pytest.raises(ReferenceFileError, match="empty"):
+        load(empty)
+    unknown = tmp_path / "notes.txt"
+    unknown.write_text("hello\nworld\n")
+    with pytest.raises(ReferenceFileError, match=r"notes\.txt: line 1: unknown layout"):
+        load(unknown)
+    with pytest.raises(ReferenceFileError, match="cannot read"):
+        load(tmp_path / "missing.txt")
+    only_header = tmp_path / "header.txt"
+    only_header.write_text("\n".join(_real_lines(4)) + "\n")
+    with pytest.raises(ReferenceFileError, match="no data rows"):
+        load_loadsol(only_header)
+
+
+def test_insole_with_every_packet_lost(tmp_path):
+    rows = {i: f"{i / 100:.3f}\t-1.000\t{i / 100:.3f}\t300.000\t\t" for i in range(20)}
+    with pytest.raises(ReferenceFileError, match="left insole .* no valid sample"):
+        load(_single_zone(tmp_path, n=20, rows_override=rows))
+
+
+# -- CSV and dispatch ----------------------------------------------------------------------------
+
+
+def test_csv_single_column_with_header_case(tmp_path):
+    t = np.arange(500) / 250
+    force = 700 + 50 * np.sin(2 * np.pi * 2 * t)
+    path = tmp_path / "force.dat"
+    path.write_text("T_S, Force_N\n" + "".join(f"{a:.4f},{b:.3f}\n" for a, b in zip(t, force)))
+    rec = load_csv(path)
+    assert rec.fs_hz == 250.0 and rec.left_n == pytest.approx(force, abs=1e-3)
+    assert np.all(rec.right_n == 0) and rec.meta["format"] == "csv"
+
+
+def test_csv_two_feet_and_extra_column(tmp_path):
+    path = tmp_path / "feet.csv"
+    path.write_text("t_s,LEFT_N,right_n,note\n0.00,1,2,a\n0.01,3,4,b\n0.02,5,6,c\n")
+    rec = load(path)
+    assert rec.fs_hz == 100.0
+    assert rec.total_n == pytest.approx([3, 7, 11])
+    assert rec.meta["ignored_columns"] == ["note"]
+
+
+@pytest.mark.parametrize("text, line, words", [
+    ("t_s,left_n\n0,1\n0.01,2\n", 1, "missing column(s) right_n"),
+    ("t_s,value\n0,1\n0.01,2\n", 1, "missing column(s) force_n"),
+    ("t_s,force_n\n0,1\n0.01\n", 3, "truncated row"),
+    ("t_s,force_n\n0,1\n0.01,abc\n", 3, "'abc' is not a finite number"),
+    ("t_s,force_n\n0,1\n0.01,2\n0.005,3\n", 4, "backwards"),
+])
+def test_bad_csv(tmp_path, text, line, words):
+    path = tmp_path / "bad.csv"
+    path.write_text(text)
+    with pytest.raises(ReferenceFileError) as info:
+        load(path)
+    assert f"bad.csv: line {line}:" in str(info.value) and words in str(info.value)
+
+
+def test_load_picks_the_reader_from_the_content(tmp_path):
+    loadsol_named_csv = tmp_path / "recording.csv"
+    loadsol_named_csv.write_text(REAL.read_text())
+    assert load(loadsol_named_csv).meta["format"] == "loadsol"
+    csv_named_txt = tmp_path / "recording.txt"
+    csv_named_txt.write_text("t_s,force_n\n0,1\n0.5,2\n1.0,3\n")
+    rec = load(csv_named_txt)
+    assert rec.meta["format"] == "csv" and rec.fs_hz == 2.0
+
+
+# -- prepare -------------------------------------------------------------------------------------
+
+
+def test_prepare_sums_centres_resamples_and_pads():
+    fs = 100.0
+    t = np.arange(1000) / fs  # 10 s, whole periods of 2 Hz
+    left = 300 + 80 * np.sin(2 * np.pi * 2 * t)
+    right = 200 + 20 * np.sin(2 * np.pi * 2 * t)
+    ref = prepare(Recording(t, left, right, fs), fs_hz=1000.0, pad_samples=250)
+    assert ref.removed_offset_n == pytest.approx(500.0)
+    assert ref.fs_hz == 1000.0 and ref.pad_samples == 250
+    assert ref.force_n.size == 10_000 + 500 and ref.duration_s == pytest.approx(10.5)
+    assert np.all(ref.force_n[:250] == 0) and np.all(ref.force_n[-250:] == 0)
+    body = ref.force_n[250:-250]
+    assert abs(body.mean()) < 0.5
+    # The resampled sum is the analytic 100 N sine at 1 kHz (away from the filter's edges).
+    t_fine = np.arange(body.size) / 1000.0
+    middle = slice(500, -500)
+    assert np.max(np.abs(body[middle] - 100 * np.sin(2 * np.pi * 2 * t_fine[middle]))) < 1.0
+
+
+def test_prepare_rejects_bad_input():
+    t = np.arange(10) / 100
+    with pytest.raises(ValueError, match="NaN"):
+        prepare(Recording(t, np.full(10, np.nan), np.zeros(10), 100.0))
+    with pytest.raises(ValueError, match="rates > 0"):
+        prepare(Recording(t, np.ones(10), np.zeros(10), 100.0), fs_hz=0.0)
+
+
+# -- synthetic -----------------------------------------------------------------------------------
+
+
+def _body(ref):
+    return ref.force_n[ref.pad_samples:ref.force_n.size - ref.pad_samples]
+
+
+def _peak_hz(force_n, fs_hz=1000.0, above_hz=0.3):
+    spec = magnitude_spectra(force_n, force_n, fs_hz)
+    keep = spec["freqs_hz"] > above_hz
+    return spec["freqs_hz"][keep][np.argmax(spec["reference_n"][keep])]
+
+
+@pytest.mark.parametrize("kind", SYNTHETIC_KINDS)
+def test_every_kind_is_a_prepared_reference(kind):
+    ref = synthetic(kind, seed=5, mass_kg=80.0)
+    assert ref.fs_hz == 1000.0 and ref.pad_samples == 500
+    assert ref.force_n.size == 20_000 + 1000
+    assert np.all(ref.force_n[:500] == 0) and np.all(ref.force_n[-500:] == 0)
+    assert abs(_body(ref).mean()) < 0.5
+    assert ref.removed_offset_n == pytest.approx(80.0 * 9.81, rel=0.03)  # standing weight
+    assert ref.meta["kind"] == kind and ref.meta["seed"] == 5 and ref.meta["params"]["mass_kg"] == 80.0
+    assert ref.meta["source_fs_hz"] == 100.0  # generated at the insoles' rate, then prepared
+    assert set(ref.meta["params"]) == set(synthetic_parameters(kind))
+
+
+@pytest.mark.parametrize("kind", SYNTHETIC_KINDS)
+def test_seeded(kind):
+    a, b, c = synthetic(kind, seed=3), synthetic(kind, seed=3), synthetic(kind, seed=4)
+    assert np.array_equal(a.force_n, b.force_n)
+    assert not np.allclose(a.force_n, c.force_n)
+
+
+@pytest.mark.parametrize("kind, pace_hz", [("bouncing", 1.0), ("bouncing", 1.5), ("bouncing", 2.5),
+                                           ("walking", 1.5), ("walking", 2.25)])
+def test_pace_is_the_spectral_peak(kind, pace_hz):
+    ref = synthetic(kind, seed=2, pace_hz=pace_hz)
+    assert _peak_hz(_body(ref)) == pytest.approx(pace_hz, abs=0.1)
+
+
+def test_walking_uses_young_load_factors():
+    # The first-harmonic amplitude grows with pace as r1 = 0.41 (f - 0.95): x3.2 from 1.5 to 2.25 Hz.
+    amp = {}
+    for pace in (1.5, 2.25):
+        body = _body(synthetic("walking", seed=1, pace_hz=pace, pace_jitter=0, amplitude_jitter=0, noise_n=0))
+        spec = magnitude_spectra(body, body, 1000.0)
+        near = np.abs(spec["freqs_hz"] - pace) < 0.05
+        amp[pace] = spec["reference_n"][near].max()
+    assert amp[2.25] / amp[1.5] == pytest.approx((2.25 - 0.95) / (1.5 - 0.95), rel=0.1)
+
+
+@pytest.mark.parametrize("kind", sorted(AMPLITUDES))
+def test_high_is_larger_than_low(kind):
+    low, high = (np.std(_body(synthetic(kind, seed=1, amplitude=a))) for a in ("low", "high"))
+    assert high > 2.5 * low
+
+
+def test_static_random_low_is_a_modest_sway_in_band():
+    body = _body(synthetic("static_random", seed=13))
+    weight_n = 77 * 9.81
+    assert 20 < np.std(body) < 40  # "low": 0.04 W ~ 30 N RMS
+    freqs, psd = signal.welch(body, fs=1000.0, nperseg=8192)
+    in_band = (freqs > 0.3) & (freqs < 10)
+    assert psd[in_band].sum() / psd.sum() > 0.9
+    assert np.std(body) == pytest.approx(0.04 * weight_n, rel=0.2)
+
+
+def _cycle_peaks(ref, pace_hz):
+    body = _body(ref)[1500:-1500]  # away from the fade-in/out
+    peaks, _ = signal.find_peaks(body, distance=int(0.6 * 1000 / pace_hz), height=0.5 * body.max())
+    return body[peaks], np.diff(peaks)
+
+
+@pytest.mark.parametrize("kind", ["bouncing", "walking"])
+def test_successive_cycles_differ(kind):
+    heights, intervals = _cycle_peaks(synthetic(kind, seed=7, pace_hz=2.0, noise_n=0.0), 2.0)
+    assert heights.size > 20
+    assert np.std(heights) / np.mean(heights) > 0.02 and np.std(intervals) > 5  # > 5 ms scatter
+    # Control: without the scatter, the cycles repeat exactly (so the check above can fail).
+    heights, intervals = _cycle_peaks(
+        synthetic(kind, seed=7, pace_hz=2.0, noise_n=0.0, pace_jitter=0.0, amplitude_jitter=0.0), 2.0)
+    assert np.std(heights) / np.mean(heights) < 0.005 and np.std(intervals) < 1.5
+
+
+def test_in_motion_pace_is_not_constant():
+    def share_near_peak(ref):
+        spec = magnitude_spectra(_body(ref), _body(ref), 1000.0)
+        power = spec["reference_n"] ** 2
+        peak = spec["freqs_hz"][np.argmax(power)]
+        return power[np.abs(spec["freqs_hz"] - peak) < 0.1].sum() / power.sum()
+
+    steady = share_near_peak(synthetic("bouncing", seed=1, pace_hz=1.75, noise_n=0.0))
+    wandering = share_near_peak(synthetic("in_motion_random", seed=1, noise_n=0.0))
+    assert wandering < 0.5 * steady
+
+
+def test_custom_rate_duration_and_padding():
+    ref = synthetic("bouncing", seed=0, fs_hz=500.0, pad_samples=10, duration_s=4.0, ramp_s=0.5)
+    assert ref.fs_hz == 500.0 and ref.force_n.size == 4 * 500 + 20
+
+
+@pytest.mark.parametrize("call, words", [
+    (lambda: synthetic("jogging"), ("unknown kind 'jogging' (valid: bouncing, walking, static_random, "
+                                    "in_motion_random)")),
+    (lambda: synthetic("walking", pace=2.0), "synthetic('walking'): unknown parameter 'pace' (valid: pace_hz,"),
+    (lambda: synthetic("bouncing", amplitude="medium"),
+     "amplitude='medium' is invalid: expected 'low' or 'high' or a number"),
+    (lambda: synthetic("walking", amplitude="low"), "amplitude='low' is invalid: expected a number"),
+    (lambda: synthetic("bouncing", pace_hz=9.0), "pace_hz=9.0 is invalid: expected a number in [0.5, 4]"),
+    (lambda: synthetic("static_random", band_hz=[8.0, 0.5]), "band_hz=[8.0, 0.5] is invalid"),
+    (lambda: synthetic("static_random", band_hz="0.5-8"), "band_hz='0.5-8' is invalid"),
+    (lambda: synthetic("bouncing", duration_s=True), "duration_s=True is invalid"),
+    (lambda: synthetic("bouncing", duration_s=4.0, ramp_s=3.0), "ramp_s=3 is invalid"),
+    (lambda: synthetic("bouncing", seed=-1), "seed=-1 is invalid"),
+])
+def test_synthetic_errors_name_the_problem(call, words):
+    with pytest.raises(ValueError) as info:
+        call()
+    assert words in str(info.value)
