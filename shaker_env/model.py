@@ -173,7 +173,8 @@ class ShakerModel:
             ``(new_state, force_n, displacement_m)`` at the end of the sample.
         """
         state = np.asarray(state, dtype=float)
-        v = np.clip(voltage, -self.params.v_limit_v, self.params.v_limit_v)
+        # np.minimum/maximum: np.clip's Python wrapper costs more than the whole vector-env step budget allows
+        v = np.minimum(np.maximum(voltage, -self.params.v_limit_v), self.params.v_limit_v)
         if self.stroke_mode == "endstop":
             fe = self.endstop_force(state[..., 0], state[..., 1])
             new = state @ self.ad.T + np.multiply.outer(v, self.bd[:, 0]) + np.multiply.outer(fe, self.bd[:, 1])

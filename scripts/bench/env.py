@@ -1,0 +1,135 @@
+"""Benchmark of the Gymnasium env: steps/s of ``ShakerForce-v0`` against ``Pendulum-v1`` in one process.
+
+Targets (issue), measured side by side so that machine load affects both alike:
+
+1. the single env (through ``gymnasium.make`` with its default wrappers, and unwrapped) steps at
+   least as fast as ``Pendulum-v1`` (same wrappers / unwrapped), despite its 1500-float observation;
+2. the native vector env (``make_vec(..., vectorization_mode="vector_entry_point")``) at N = 256
+   reaches 50 x Pendulum's steps/s in env-steps/s (default ``decimation=1``).
+
+Each rate is the best of several interleaved repeats (robust to other processes on the machine).
+Run as ``python scripts/bench/env.py [--quick]`` or call :func:`run` (``scripts/benchmark.py`` does).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import shaker_env  # noqa: F401  (registers ShakerForce-v0)
+
+#: issue targets: single env / Pendulum, vector env-steps / Pendulum steps
+TARGET_SINGLE_RATIO = 1.0
+TARGET_VECTOR_RATIO = 50.0
+
+
+def _reference(duration_s: float = 20.0, fs_hz: float = 1000.0) -> np.ndarray:
+    """A walking-like force (sum of harmonics of a 1.8 Hz gait, +-300 N), N."""
+    t = np.arange(int(duration_s * fs_hz)) / fs_hz
+    return sum(a * np.sin(2 * np.pi * 1.8 * k * t + k) for k, a in ((1, 180.0), (2, 90.0), (3, 30.0)))
+
+
+def _single_rate(env: gym.Env, actions: list[np.ndarray], steps: int) -> float:
+    env.reset(seed=0)
+    n_act = len(actions)
+    t0 = time.perf_counter()
+    for k in range(steps):
+        _, _, terminated, truncated, _ = env.step(actions[k % n_act])
+        if terminated or truncated:
+            env.reset()
+    return steps / (time.perf_counter() - t0)
+
+
+def _vector_rate(env: gym.vector.VectorEnv, actions: list[np.ndarray], steps: int) -> float:
+    env.reset(seed=0)
+    n_act = len(actions)
+    t0 = time.perf_counter()
+    for k in range(steps):
+        env.step(actions[k % n_act])
+    return steps * env.num_envs / (time.perf_counter() - t0)
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    """Measure the steps/s of Pendulum-v1, ShakerForce-v0 (single, wrapped and unwrapped) and the vector env.
+
+    Args:
+        quick: fewer steps and repeats (a smoke test, numbers noisier).
+
+    Returns:
+        Rates in steps/s (vector: env-steps/s), microseconds per batched step, the ratios to
+        Pendulum and whether each target is met.
+    """
+    n_envs = 256
+    single_steps = 5_000 if quick else 30_000
+    vector_steps = 100 if quick else 1_000
+    repeats = 2 if quick else 5
+    rng = np.random.default_rng(0)
+    ref = _reference()
+    # small random drives: realistic and never near the stroke
+    single_actions = [rng.uniform(-0.2, 0.2, 1).astype(np.float32) for _ in range(1024)]
+    vector_actions = [rng.uniform(-0.2, 0.2, (n_envs, 1)).astype(np.float32) for _ in range(64)]
+    pend_actions = [rng.uniform(-2, 2, 1).astype(np.float32) for _ in range(1024)]
+
+    pendulum = gym.make("Pendulum-v1")
+    shaker = gym.make("ShakerForce-v0", reference=ref)
+    vec = gym.make_vec("ShakerForce-v0", num_envs=n_envs, vectorization_mode="vector_entry_point", reference=ref)
+    vec_copy = gym.make_vec("ShakerForce-v0", num_envs=n_envs, vectorization_mode="vector_entry_point",
+                            reference=ref, copy_obs=True)
+    vec_dec = gym.make_vec("ShakerForce-v0", num_envs=n_envs, vectorization_mode="vector_entry_point",
+                           reference=ref, decimation=10)
+
+    cases = {
+        "pendulum_wrapped": lambda: _single_rate(pendulum, pend_actions, single_steps),
+        "pendulum_unwrapped": lambda: _single_rate(pendulum.unwrapped, pend_actions, single_steps),
+        "shaker_wrapped": lambda: _single_rate(shaker, single_actions, single_steps),
+        "shaker_unwrapped": lambda: _single_rate(shaker.unwrapped, single_actions, single_steps),
+        "vector_256": lambda: _vector_rate(vec, vector_actions, vector_steps),
+        "vector_256_copy_obs": lambda: _vector_rate(vec_copy, vector_actions, vector_steps),
+        "vector_256_decimation_10": lambda: _vector_rate(vec_dec, vector_actions, vector_steps),
+    }
+    best = dict.fromkeys(cases, 0.0)
+    for _ in range(repeats):  # interleaved, so that load changes hit every case
+        for name, fn in cases.items():
+            best[name] = max(best[name], fn())
+    for env in (pendulum, shaker, vec, vec_copy, vec_dec):
+        env.close()
+
+    pend_w, pend_u = best["pendulum_wrapped"], best["pendulum_unwrapped"]
+    result: dict[str, Any] = {
+        "steps_per_s": {k: round(v) for k, v in best.items()},
+        "vector_us_per_batched_step": {k: round(n_envs / v * 1e6, 1) for k, v in best.items() if k.startswith("vector")},
+        "ratio": {
+            "shaker_wrapped_vs_pendulum_wrapped": round(best["shaker_wrapped"] / pend_w, 2),
+            "shaker_unwrapped_vs_pendulum_unwrapped": round(best["shaker_unwrapped"] / pend_u, 2),
+            "vector_256_vs_pendulum_wrapped": round(best["vector_256"] / pend_w, 1),
+            "vector_256_vs_pendulum_unwrapped": round(best["vector_256"] / pend_u, 1),
+        },
+        "num_envs": n_envs,
+        "observation_size": int(shaker.observation_space.shape[0]),
+        "quick": quick,
+    }
+    result["targets_met"] = {
+        "single_env_at_least_pendulum": bool(best["shaker_wrapped"] >= TARGET_SINGLE_RATIO * pend_w
+                                             and best["shaker_unwrapped"] >= TARGET_SINGLE_RATIO * pend_u),
+        "vector_256_at_least_50x_pendulum": bool(best["vector_256"] >= TARGET_VECTOR_RATIO * pend_w),
+    }
+    return result
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Print the benchmark's numbers as JSON."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="fewer steps and repeats (smoke test)")
+    args = parser.parse_args(argv)
+    print(json.dumps(run(quick=args.quick), indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

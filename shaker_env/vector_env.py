@@ -1,0 +1,298 @@
+"""``ShakerForce-v0`` for ``num_envs`` shakers at once: a native numpy :class:`gymnasium.vector.VectorEnv`.
+
+Made by ``gymnasium.make_vec("ShakerForce-v0", num_envs=N, vectorization_mode="vector_entry_point")``
+(or directly). It is step for step the same as ``N`` :class:`shaker_env.env.ShakerForceEnv` in a
+``SyncVectorEnv`` (same spaces, rewards, terminations, truncations, infos with their ``_key`` masks,
+and per-env seeds ``seed + j``), but advances all ``N`` shakers with one ``ShakerModel.step`` call (the single env does the same
+update with Python floats from the model's ``ad``/``bd``; both agree to rounding, ~1e-15 relative)
+and builds all observations in O(1) per step (:class:`shaker_env.env.WindowBuffer`). It reuses the
+single env's parts (:class:`shaker_env.env.ShakerTask`: model, reference handling, reward and
+observation layout), so the two cannot drift apart.
+
+Autoreset follows gymnasium's default ``AutoresetMode.NEXT_STEP``: the step after an env's episode
+ends resets that env (its action is ignored; reward 0, ``terminated``/``truncated`` False, its info
+holds the reset keys ``offset_n``/``n_samples`` instead of the step keys).
+
+Observations are views
+----------------------
+By default (``copy_obs=False``) the returned observation array is a strided *view* of the env's
+buffer, valid until the next ``step``/``reset``, which overwrites it (like gymnasium's
+``copy=False``): copy it (``np.array(obs)``, ``torch.tensor(obs)``, a replay-buffer write) before
+stepping again if you keep it. ``copy_obs=True`` returns a fresh contiguous array every time.
+
+Arguments
+---------
+``num_envs`` plus every argument of ``ShakerForceEnv``, except that ``reference`` and ``offset_n``
+may also be given per env: a list of ``num_envs`` references (``Reference``/arrays/sources) and a
+sequence of ``num_envs`` offsets. ``reset(options=...)`` takes ``reference`` (one for all, or a list
+of ``num_envs``), ``offset_n`` (a number or ``num_envs`` numbers) and gymnasium's ``reset_mask``
+(reset only those envs).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from shaker_env.env import (
+    RESET_OPTIONS,
+    EnvOptionError,
+    Episode,
+    ShakerTask,
+    WindowBuffer,
+    as_offset,
+    check_options,
+    reference_source,
+)
+from shaker_env.references import Reference
+
+#: Step info keys (float ones, then bool ones) and reset info keys, as the single env returns them.
+STEP_FLOAT_KEYS = ("force_n", "reference_n", "voltage_v", "displacement_m", "error_n")
+STEP_BOOL_KEYS = ("within_tolerance", "stroke_violated")
+RESET_KEYS = ("offset_n", "n_samples")
+
+
+def _per_env(value: Any) -> bool:
+    """Whether ``value`` is a list of per-env references (rather than one reference or kind list)."""
+    return (isinstance(value, (list, tuple)) and len(value) > 0
+            and all(isinstance(v, (Reference, np.ndarray)) or callable(v) for v in value))
+
+
+class ShakerForceVectorEnv(VectorEnv):
+    """``num_envs`` ShakerForce-v0 episodes stepped together with numpy (see the module docstring)."""
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 1, reference: Any = None, *, offset_n: Any = 0.0, copy_obs: bool = False,
+                 render_mode: str | None = None, **kwargs: Any) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise EnvOptionError(f"num_envs: expected an integer >= 1, got {num_envs!r}")
+        if render_mode is not None:
+            raise EnvOptionError(f"render_mode: ShakerForce-v0 has no render modes, got {render_mode!r}")
+        kwargs.pop("max_episode_steps", None)  # episodes end with their reference
+        n_envs = int(num_envs)
+        per_env = _per_env(reference)
+        if per_env and len(reference) != n_envs:
+            raise EnvOptionError(f"reference: {len(reference)} per-env references for num_envs={n_envs}")
+        self.task = ShakerTask(None if per_env else reference, **kwargs)
+        self.model = self.task.model
+        self.observation_spec = self.task.spec
+        fs, m = self.model.fs_hz, self.observation_spec.m
+        self._sources = ([reference_source(r, fs, m) for r in reference] if per_env else [self.task.draw] * n_envs)
+        self._offsets = self._offsets_arg(offset_n, n_envs, "offset_n")
+
+        self.num_envs = n_envs
+        self.render_mode = None
+        self.copy_obs = bool(copy_obs)
+        self.single_observation_space = self.task.single_observation_space
+        self.single_action_space = self.task.single_action_space
+        self.observation_space = batch_space(self.single_observation_space, n_envs)
+        self.action_space = batch_space(self.single_action_space, n_envs)
+
+        spec = self.observation_spec
+        self._m, self._d = spec.m, spec.decimation
+        self._next_offset = self._m - self._d + 1
+        self._inv_scale = 1.0 / spec.force_scale_n
+        self._inv_v = 1.0 / spec.v_max
+        self._v_max = spec.v_max
+        self._bound = self.task.obs_bound
+        self._v_clip = min(spec.v_max, self.task.v_limit_v)
+        self._stroke = self.task.stroke_m
+        self._terminate = self.task.terminate_on_stroke
+        self._tolerance = self.task.tolerance_n
+        self._reward = self.task.reward
+        self._rows = np.arange(n_envs)
+        self._window = WindowBuffer(spec, n_envs)
+        self._rngs: list[np.random.Generator | None] = [None] * n_envs
+        self._episodes: list[Episode | None] = [None] * n_envs
+        self._state = np.zeros((n_envs, 3))
+        self._pos = np.zeros(n_envs, dtype=np.int64)  # flat index of each env's sample i
+        self._end = np.zeros(n_envs, dtype=np.int64)  # flat index of each env's sample n (its end)
+        self._capacity = 0
+        self._autoreset = np.zeros(n_envs, dtype=bool)
+        self._any_autoreset = False
+        self._started = False
+        self._all_true = np.ones(n_envs, dtype=bool)
+        self._all_true.flags.writeable = False
+
+    @staticmethod
+    def _offsets_arg(value: Any, n_envs: int, name: str) -> list[float]:
+        if isinstance(value, (list, tuple)) or (isinstance(value, np.ndarray) and value.ndim == 1):
+            if len(value) != n_envs:
+                raise EnvOptionError(f"{name}: expected one offset or {n_envs} offsets, got {len(value)}")
+            return [as_offset(v, f"{name}[{j}]") for j, v in enumerate(value)]
+        if isinstance(value, np.ndarray) and value.ndim == 0:
+            value = value.item()
+        return [as_offset(value, name)] * n_envs
+
+    # -- episode bookkeeping ---------------------------------------------------------------------
+    def _ensure_capacity(self, n: int) -> None:
+        """Per-env reference rows long enough for ``n`` samples plus ``m`` zeros (future windows) + 1."""
+        if n + self._m + 1 <= self._capacity:
+            return
+        cap = max(n + self._m + 1, 2 * self._capacity)
+        ref_n = np.zeros((self.num_envs, cap))
+        ref_obs = np.zeros((self.num_envs, cap), dtype=np.float32)
+        i = self._pos - self._rows * self._capacity
+        n_old = self._end - self._rows * self._capacity
+        if self._capacity:
+            ref_n[:, : self._capacity] = self._ref_n
+            ref_obs[:, : self._capacity] = self._ref_obs
+        self._ref_n, self._ref_obs, self._capacity = ref_n, ref_obs, cap
+        self._ref_n_flat = ref_n.reshape(-1)
+        # shifted so that the sample appended to the future window is read at the same flat index
+        self._ref_next_flat = ref_obs.reshape(-1)[self._next_offset:]
+        self._pos = self._rows * cap + i
+        self._end = self._rows * cap + n_old
+
+    def _begin(self, j: int, reference: Any, offset_n: Any, name: str) -> Episode:
+        """Start a new episode in env ``j`` (its window is written at the buffer's current start)."""
+        if self._rngs[j] is None:
+            self._rngs[j], _ = seeding.np_random()
+        ep = self.task.episode(self._rngs[j], reference, offset_n, name=name, draw=self._sources[j],
+                               default_offset_n=self._offsets[j])
+        n = ep.n
+        self._ensure_capacity(n)
+        self._ref_n[j, :n] = ep.reference_n
+        self._ref_n[j, n:] = 0.0
+        self._ref_obs[j, : n + self._m] = ep.reference_obs
+        self._ref_obs[j, n + self._m:] = 0.0
+        self._episodes[j] = ep
+        self._state[j] = 0.0
+        self._pos[j] = j * self._capacity
+        self._end[j] = j * self._capacity + n
+        self._window.start(j, ep.reference_obs)
+        return ep
+
+    def _obs(self) -> np.ndarray:
+        view = self._window.view()
+        return np.array(view) if self.copy_obs else view
+
+    # -- gymnasium API ---------------------------------------------------------------------------
+    def reset(self, *, seed: int | Sequence[int | None] | None = None,
+              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset all envs (or those in ``options["reset_mask"]``); env ``j`` is seeded with ``seed + j``."""
+        super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
+        opts = dict(check_options(options, (*RESET_OPTIONS, "reset_mask")))
+        n_envs = self.num_envs
+        if seed is None:
+            seeds: list[int | None] = [None] * n_envs
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + j for j in range(n_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != n_envs:
+                raise EnvOptionError(f"seed: expected an int or {n_envs} seeds, got {len(seeds)}")
+        mask = opts.pop("reset_mask", None)
+        if mask is None:
+            mask = np.ones(n_envs, dtype=bool)
+        else:
+            mask = np.asarray(mask)
+            if mask.shape != (n_envs,) or mask.dtype != np.bool_ or not mask.any():
+                raise EnvOptionError(f"options['reset_mask']: expected a bool array of shape ({n_envs},) "
+                                     f"with at least one True, got {mask.dtype} {mask.shape}")
+        if not self._started and not mask.all():
+            raise EnvOptionError("options['reset_mask']: the first reset must reset every env")
+        refs = opts.get("reference")
+        per_env_refs = _per_env(refs)
+        if per_env_refs and len(refs) != n_envs:
+            raise EnvOptionError(f"options['reference']: {len(refs)} references for num_envs={n_envs}")
+        offsets = opts.get("offset_n")
+        if offsets is not None:
+            offsets = self._offsets_arg(offsets, n_envs, "options['offset_n']")
+
+        info_offset = np.zeros(n_envs)
+        info_n = np.zeros(n_envs, dtype=np.int64)
+        for j in np.flatnonzero(mask):
+            if seeds[j] is not None:
+                self._rngs[j], _ = seeding.np_random(seeds[j])
+            ep = self._begin(int(j), refs[j] if per_env_refs else refs,
+                             None if offsets is None else offsets[j], "options")
+            info_offset[j], info_n[j] = ep.offset_n, ep.n
+        self._autoreset[mask] = False
+        self._any_autoreset = bool(self._autoreset.any())
+        self._started = True
+        info = {"offset_n": info_offset, "_offset_n": mask.copy(), "n_samples": info_n, "_n_samples": mask.copy()}
+        return self._obs(), info
+
+    def step(self, actions: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Step every env with its action (envs whose episode ended last step are reset instead)."""
+        if not self._started:
+            raise RuntimeError("step() before reset()")
+        n_envs = self.num_envs
+        volts = np.asarray(actions, dtype=np.float64)
+        if volts.size != n_envs:
+            raise EnvOptionError(f"actions: expected shape ({n_envs}, 1), got {np.shape(actions)}")
+        # a * v_max clipped to +-min(v_max, v_limit), as in the single env
+        volts = volts.reshape(n_envs) * self._v_max
+        np.maximum(volts, -self._v_clip, out=volts)
+        np.minimum(volts, self._v_clip, out=volts)
+        if math.isnan(np.dot(volts, volts)):  # NaN anywhere, in one cheap reduction (inf was clipped)
+            raise EnvOptionError("actions: expected numbers in [-1, 1], got NaN")
+
+        self._state, force, disp = self.model.step(self._state, volts)
+        disp = disp.copy()  # a view of the state, which resets write into
+        pos = self._pos
+        reference = self._ref_n_flat.take(pos)
+        reference_next = self._ref_next_flat.take(pos)
+        error = force - reference
+        reward = self._reward(error)
+        violated = np.abs(disp) > self._stroke
+        if self._terminate:
+            terminated = violated.copy()
+            if np.count_nonzero(terminated):
+                reward[terminated] += self._reward.stroke_violation(self._end - pos)[terminated]
+        else:
+            terminated = np.zeros(n_envs, dtype=bool)
+        pos += 1
+        truncated = pos == self._end
+        if np.count_nonzero(terminated):
+            truncated &= ~terminated
+
+        f_scaled = force * self._inv_scale
+        np.maximum(f_scaled, -self._bound, out=f_scaled)
+        np.minimum(f_scaled, self._bound, out=f_scaled)
+        self._window.advance(reference_next, volts * self._inv_v, f_scaled)
+        info: dict[str, Any] = {"force_n": force, "reference_n": reference, "voltage_v": volts,
+                                "displacement_m": disp, "error_n": error,
+                                "within_tolerance": np.abs(error) < self._tolerance,
+                                "stroke_violated": violated}
+        if self._any_autoreset:
+            self._autoreset_rows(info, reward, terminated, truncated)
+        else:
+            for key in STEP_FLOAT_KEYS + STEP_BOOL_KEYS:
+                info["_" + key] = self._all_true
+        done = terminated | truncated
+        self._autoreset = done
+        self._any_autoreset = np.count_nonzero(done) > 0
+        return self._obs(), reward, terminated, truncated, info
+
+    def _autoreset_rows(self, info: dict[str, Any], reward: np.ndarray, terminated: np.ndarray,
+                        truncated: np.ndarray) -> None:
+        """Reset the envs whose episode ended last step and give them the reset step's results."""
+        rows = self._autoreset
+        stepped = ~rows
+        for key in STEP_FLOAT_KEYS + STEP_BOOL_KEYS:
+            info[key][rows] = 0
+            info["_" + key] = stepped
+        offset = np.zeros(self.num_envs)
+        n_samples = np.zeros(self.num_envs, dtype=np.int64)
+        for j in np.flatnonzero(rows):
+            ep = self._begin(int(j), None, None, "autoreset")
+            offset[j], n_samples[j] = ep.offset_n, ep.n
+        info.update({"offset_n": offset, "_offset_n": rows, "n_samples": n_samples, "_n_samples": rows})
+        reward[rows] = 0.0
+        terminated[rows] = False
+        truncated[rows] = False
+
+    # -- extras ----------------------------------------------------------------------------------
+    @property
+    def episodes(self) -> list[Episode | None]:
+        """The current episode (reference and offset) of each env."""
+        return list(self._episodes)
