@@ -73,6 +73,8 @@ class TrainConfig(_Section):
     min_step: float = Field(1e-6, ge=0)
     max_fail: int = Field(500, ge=1)
     min_grad: float = Field(1e-100, ge=0)
+    step_init: float = Field(0.07, gt=0, description="Rprop's initial step (Matlab trainrp delta0)")
+    step_max: float = Field(50.0, gt=0, description="Rprop's largest step (Matlab trainrp deltamax)")
     train_ratio: float = Field(0.70, gt=0, lt=1)
     val_ratio: float = Field(0.15, ge=0, lt=1)
     test_ratio: float = Field(0.15, ge=0, lt=1)
@@ -99,38 +101,72 @@ class ILCConfig(_Section):
     decimation: int = Field(1, ge=1, description="input window stride (1 = the paper's full windows)")
     threads: int = Field(2, ge=1, description="torch.set_num_threads")
     train: TrainConfig = TrainConfig()
+    # -- initial buffer (Fig. 7) -------------------------------------------------------------------
+    init_points: int = Field(10000, ge=2, description="samples of noise and ramps in the initial buffer")
+    init_ramp_fraction: float = Field(0.5, ge=0, le=1, description="share of the initial buffer in ramps")
+    init_noise_cutoff_hz: float | None = Field(None, gt=0, description="low-pass the initial noise (None: white)")
+    # -- beyond the paper (paper.yaml turns these off) ---------------------------------------------
+    offset_mode: Literal["random", "least_squares"] = Field(
+        "least_squares", description="random: the paper's draws; least_squares: also refit b = mean(F - F_ref)")
+    refine_steps: int = Field(200, ge=0, description="gradient-ILC trials on the model per iteration (0: paper)")
+    refine_stroke_margin: float = Field(0.02, ge=0, lt=1, description="stroke share kept free by the refinement")
+    refine_stroke_weight: float = Field(1.0, gt=0, description="stroke penalty curvature relative to the force term")
+    min_improvement: float = Field(0.0, ge=0, lt=1, description="relative RMSE drop that counts as an improvement")
+    time_budget_s: float | None = Field(None, gt=0, description="stop starting iterations after this wall time, s")
+
+    @model_validator(mode="after")
+    def _windows(self) -> "ILCConfig":
+        if self.m % self.decimation:
+            raise ValueError(f"decimation ({self.decimation}) must divide m ({self.m})")
+        return self
 
 
 class TWRConfig(_Section):
     """``twr:``: classical time-waveform replication."""
 
-    iterations: int = Field(30, ge=1)
-    gain: float = Field(0.8, gt=0, le=2)
+    iterations: int = Field(30, ge=1, description="drive corrections after the zero drive")
+    gain: float = Field(1.0, gt=0, le=2, description="learning gain alpha")
     regularisation: float = Field(1e-2, ge=0, description="lambda relative to max |G|^2")
-    f_min_hz: float = Field(0.3, ge=0)
-    f_max_hz: float = Field(40.0, gt=0)
-    v_max: float = Field(5.0, gt=0)
-    model_error_pct: float = Field(0.0, ge=0, description="perturb the inverse model's parameters by this much")
+    f_min_hz: float = Field(0.1, ge=0, description="lower edge of the inverse's band, Hz")
+    f_max_hz: float = Field(100.0, gt=0, description="upper edge of the inverse's band, Hz")
+    v_max: float = Field(5.0, gt=0, description="drive clip each iteration, V (capped at the amplifier limit)")
+    model_error_pct: float = Field(0.0, ge=0, lt=100,
+                                   description="invert a model whose dynamics parameters are off by this many %")
+    optimise_offset: bool = Field(True, description="re-estimate the reference offset as the mean error")
+    compare_to_optimal: bool = Field(True, description="also solve the optimum and report the RMSE ratio")
+
+    @model_validator(mode="after")
+    def _band(self) -> "TWRConfig":
+        if self.f_min_hz >= self.f_max_hz:
+            raise ValueError(f"f_min_hz ({self.f_min_hz:g}) must be below f_max_hz ({self.f_max_hz:g})")
+        return self
 
 
 class OptimalConfig(_Section):
     """``optimal:``: the constrained optimum (physical limit)."""
 
-    v_max: float = Field(5.0, gt=0, description="voltage bound of the optimum, V")
-    tolerance: float = Field(1e-8, gt=0, description="solver's relative duality-gap tolerance")
+    v_max: float = Field(5.0, gt=0, description="voltage bound of the optimum, V (default: the amplifier "
+                         "limit v_limit_v of the APS 400; capped at shaker.v_limit_v)")
+    tolerance: float = Field(1e-8, gt=0, description="Clarabel's duality-gap (abs and rel) and feasibility tolerance")
     optimise_offset: bool = True
 
 
 class SB3Config(_Section):
-    """``sb3:``: Stable-Baselines3 agents on ShakerForce-v0."""
+    """``sb3:``: Stable-Baselines3 agents on ShakerForce-v0 (see :mod:`baselines.sb3` for the defaults)."""
 
     algo: Literal["ppo", "sac", "td3"] = "sac"
-    timesteps: int = Field(20000, ge=1)
-    decimation: int = Field(10, ge=1)
+    timesteps: int = Field(20000, ge=1, description="training budget, env steps (= samples)")
+    decimation: int = Field(10, ge=1, description="observation window stride (10: 3 x 50 = 150 inputs)")
     m: int = Field(500, ge=1)
     v_max: float = Field(3.7, gt=0)
     n_train_references: int = Field(8, ge=1)
     episode_s: float = Field(5.0, gt=0, description="training episode length (random crop), s")
+    hyperparams: dict[str, Any] = Field(
+        default_factory=dict, description="overrides of the algorithm's keyword arguments (e.g. learning_starts)")
+    train_reference: dict[str, Any] | None = Field(
+        None, description="generator for the training references ({synthetic: kind, ...params}); "
+                          "default: the experiment's own generator with other seeds")
+    threads: int = Field(1, ge=1, description="torch.set_num_threads (small MLPs: 1)")
 
 
 class OutputConfig(_Section):

@@ -1,24 +1,229 @@
-"""``report.md``: a run's metrics and figures for people who do not open a viewer."""
+"""``report.md``: a run's metrics, acceptance and figures for people who do not open a viewer.
+
+:func:`write_report` writes one run's ``report.md`` (``ilc_trainer.outputs.write_run`` calls it);
+:func:`write_comparison_report` writes the same for many runs into one Markdown file (the compare
+script calls it). Both read run directories only (``metrics.json``, ``config.yaml``, the PNGs).
+"""
 
 from __future__ import annotations
 
 import json
+import math
+import os
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
+
+import yaml
 
 from shaker_env.io import atomic_write_text
+from shaker_env.metrics import ACCEPTANCE
+
+#: Figures in display order, with captions (others found in the run directory follow, by name).
+FIGURES: dict[str, str] = {
+    "time_domain.png": "Reference vs simulated force (the paper's Fig. 14)",
+    "convergence.png": "RMSE and OPR per iteration (Fig. 16)",
+    "spectrum.png": "Magnitude spectra (Fig. 18)",
+    "displacement.png": "Displacement with the stroke limits (Fig. 13)",
+}
+
+
+class ReportError(ValueError):
+    """A run directory cannot be reported on; the message names the file and what is wrong."""
+
+
+def read_metrics(run_dir: str | Path) -> dict[str, Any]:
+    """The run's ``metrics.json`` as a dict.
+
+    Raises:
+        ReportError: the file is missing, not JSON, or not a JSON object.
+    """
+    path = Path(run_dir) / "metrics.json"
+    if not path.is_file():
+        raise ReportError(f"{path}: missing (not a run directory?)")
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except json.JSONDecodeError as exc:
+        raise ReportError(f"{path}: line {exc.lineno}: not valid JSON ({exc.msg})") from None
+    if not isinstance(data, dict):
+        raise ReportError(f"{path}: expected a JSON object, got {type(data).__name__}")
+    return data
+
+
+def _stroke_m(run_dir: Path) -> float | None:
+    """``shaker.stroke_m`` from the run's ``config.yaml`` when it is there."""
+    path = run_dir / "config.yaml"
+    try:
+        cfg = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (OSError, yaml.YAMLError):
+        return None
+    shaker = cfg.get("shaker") if isinstance(cfg, dict) else None
+    value = shaker.get("stroke_m") if isinstance(shaker, dict) else None
+    return float(value) if isinstance(value, (int, float)) else None
+
+
+def _number(value: Any) -> float | None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    return float(value) if math.isfinite(value) else None
+
+
+def _fmt(value: Any, spec: str = ".4g", unit: str = "") -> str:
+    number = _number(value)
+    if number is None:
+        return "n/a"
+    return f"{number:{spec}}{(' ' + unit) if unit else ''}"
+
+
+def band_check(metrics: dict[str, Any], key: str) -> bool | None:
+    """Whether ``metrics[key]`` lies in the paper's acceptance band (``None``: value missing or NaN)."""
+    op, limit = ACCEPTANCE[key]
+    value = _number(metrics.get(key))
+    if value is None:
+        return None
+    return value <= limit if op == "<=" else value >= limit
+
+
+def _verdict(ok: bool | None) -> str:
+    return {True: "yes", False: "**no**", None: "n/a"}[ok]
+
+
+def _band_text(key: str) -> str:
+    op, limit = ACCEPTANCE[key]
+    return f"{'≤' if op == '<=' else '≥'} {limit:g}"
+
+
+def _accepted(metrics: dict[str, Any]) -> bool | None:
+    if isinstance(metrics.get("accepted"), bool):
+        return bool(metrics["accepted"])
+    checks = [band_check(metrics, k) for k in ACCEPTANCE]
+    return None if None in checks else all(checks)
+
+
+def _iterations(metrics: dict[str, Any]) -> int | None:
+    history = metrics.get("history")
+    return len(history) if isinstance(history, list) and history else None
+
+
+def metrics_table(metrics: dict[str, Any], stroke_m: float | None = None) -> list[str]:
+    """Markdown lines: the metrics with the paper's acceptance bands (Section 5.1.1)."""
+    tol = _fmt(metrics.get("tolerance_n"), "g", "N")
+    lines = ["| metric | value | acceptance band | within |", "|---|---|---|---|"]
+    lines.append(f"| RMSE (Eq. 2) | {_fmt(metrics.get('rmse_n'), '.4g', 'N')} | | |")
+    lines.append(f"| OPR (samples within ±{tol}) | {_fmt(metrics.get('opr_pct'), '.2f', '%')} | | |")
+    names = {"r": "r, relative RMS difference (Eq. 3)", "e": "e, mean abs. error / peak (Eq. 4)",
+             "c": "c, correlation (Eq. 5)"}
+    for key in ACCEPTANCE:
+        lines.append(f"| {names.get(key, key)} | {_fmt(metrics.get(key))} | {_band_text(key)} | "
+                     f"{_verdict(band_check(metrics, key))} |")
+    accepted = _accepted(metrics)
+    lines.append(f"| **accepted** (r, e and c all within their bands) | {_verdict(accepted)} | | |")
+    lines.append(f"| spectral error (relative, in band) | {_fmt(metrics.get('spectral_error'))} | | |")
+    peak_disp = _number(metrics.get("peak_displacement_m"))
+    disp = _fmt(None if peak_disp is None else 1e3 * peak_disp, ".2f", "mm")
+    if peak_disp is not None and stroke_m:
+        disp += f" ({100 * peak_disp / stroke_m:.0f} % of the ±{1e3 * stroke_m:g} mm stroke)"
+    lines.append(f"| peak displacement | {disp} | | |")
+    lines.append(f"| peak drive voltage | {_fmt(metrics.get('peak_voltage_v'), '.3f', 'V')} | | |")
+    lines.append(f"| reference offset | {_fmt(metrics.get('offset_n'), '.3g', 'N')} | | |")
+    iterations = _iterations(metrics)
+    if iterations is not None:
+        lines.append(f"| iterations (best: {metrics.get('best_iteration', 'n/a')}) | {iterations} | | |")
+    lines.append(f"| wall time | {_fmt(metrics.get('wall_s'), '.1f', 's')} | | |")
+    return lines
+
+
+def _figures(run_dir: Path) -> list[Path]:
+    known = [run_dir / name for name in FIGURES if (run_dir / name).is_file()]
+    others = sorted(p for p in run_dir.glob("*.png") if p.name not in FIGURES)
+    return known + others
+
+
+def _link(target: Path, base_dir: Path) -> str:
+    """``target`` relative to ``base_dir`` with forward slashes (Markdown links)."""
+    return Path(os.path.relpath(target, base_dir)).as_posix()
+
+
+def _run_section(run_dir: Path, base_dir: Path, heading: str) -> list[str]:
+    metrics = read_metrics(run_dir)
+    lines = [heading, ""]
+    lines += metrics_table(metrics, _stroke_m(run_dir))
+    lines.append("")
+    for png in _figures(run_dir):
+        caption = FIGURES.get(png.name, png.stem.replace("_", " "))
+        lines += [f"**{caption}**", "", f"![{caption}]({_link(png, base_dir)})", ""]
+    if (run_dir / "run.rrd").is_file():
+        lines += [f"In the Rerun viewer: `python -m ilc_trainer view {run_dir.as_posix()}` "
+                  "(add `--web` for the browser).", ""]
+    return lines
 
 
 def write_report(run_dir: str | Path) -> Path:
-    """Write ``report.md`` in ``run_dir`` from its ``metrics.json`` and PNG figures."""
+    """Write ``report.md`` in ``run_dir`` from its ``metrics.json``, ``config.yaml`` and PNG figures.
+
+    Returns:
+        The path written.
+
+    Raises:
+        ReportError: ``metrics.json`` is missing or invalid.
+    """
     run_dir = Path(run_dir)
-    m = json.loads((run_dir / "metrics.json").read_text())
-    lines = [f"# Run `{run_dir.name}` ({m.get('method', '?')})", "", "| metric | value |", "|---|---|"]
-    for key in ("rmse_n", "opr_pct", "r", "e", "c", "peak_displacement_m", "peak_voltage_v", "wall_s"):
-        if key in m:
-            lines.append(f"| {key} | {m[key]:.4g} |")
-    lines.append("")
-    for png in sorted(run_dir.glob("*.png")):
-        lines += [f"![{png.stem}]({png.name})", ""]
+    metrics = read_metrics(run_dir)
+    heading = f"# Run `{run_dir.name}` ({metrics.get('method', '?')})"
+    lines = _run_section(run_dir, run_dir, heading)
     path = run_dir / "report.md"
-    atomic_write_text(path, "\n".join(lines))
+    atomic_write_text(path, "\n".join(lines).rstrip() + "\n")
     return path
+
+
+def write_comparison_report(run_dirs: Sequence[str | Path], out_path: str | Path,
+                            title: str = "Comparison of runs") -> Path:
+    """Write one Markdown report for many runs: a summary table, then each run's section.
+
+    Args:
+        run_dirs: the run directories, in table order.
+        out_path: the Markdown file to write (figure links are relative to its folder).
+        title: the report's first heading.
+
+    Returns:
+        The path written.
+
+    Raises:
+        ReportError: no run directories, or one of them lacks a valid ``metrics.json``.
+    """
+    if not run_dirs:
+        raise ReportError("write_comparison_report: no run directories given")
+    out_path = Path(out_path)
+    base_dir = out_path.parent
+    runs = [Path(d) for d in run_dirs]
+    all_metrics = [read_metrics(d) for d in runs]
+    header = ["run", "method", "RMSE (N)", "OPR (%)", *ACCEPTANCE, "accepted", "peak disp. (mm)",
+              "peak V", "iterations", "wall (s)"]
+    lines = [f"# {title}", "",
+             "Acceptance bands (Section 5.1.1 of the paper): "
+             + ", ".join(f"{k} {_band_text(k)}" for k in ACCEPTANCE) + ".", "",
+             "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for run_dir, m in zip(runs, all_metrics):
+        anchor = _anchor(_run_label(run_dir, base_dir))
+        peak = _number(m.get("peak_displacement_m"))
+        cells = [f"[{_run_label(run_dir, base_dir)}](#{anchor})", str(m.get("method", "?")),
+                 _fmt(m.get("rmse_n"), ".4g"), _fmt(m.get("opr_pct"), ".2f"),
+                 *[f"{_fmt(m.get(k), '.3f')}{'' if band_check(m, k) is not False else ' ✗'}" for k in ACCEPTANCE],
+                 _verdict(_accepted(m)), _fmt(None if peak is None else 1e3 * peak, ".2f"),
+                 _fmt(m.get("peak_voltage_v"), ".3f"), str(_iterations(m) or "n/a"), _fmt(m.get("wall_s"), ".1f")]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append("")
+    for run_dir in runs:
+        lines += _run_section(run_dir, base_dir, f"## {_run_label(run_dir, base_dir)}")
+    atomic_write_text(out_path, "\n".join(lines).rstrip() + "\n")
+    return out_path
+
+
+def _run_label(run_dir: Path, base_dir: Path) -> str:
+    rel = _link(run_dir, base_dir)
+    return rel if not rel.startswith("..") else run_dir.name
+
+
+def _anchor(heading: str) -> str:
+    """GitHub's anchor for a heading: lower case, spaces to '-', punctuation other than '-'/'_' dropped."""
+    return "".join(ch for ch in heading.lower().replace(" ", "-") if ch.isalnum() or ch in "-_")

@@ -173,7 +173,7 @@ class ShakerModel:
             ``(new_state, force_n, displacement_m)`` at the end of the sample.
         """
         state = np.asarray(state, dtype=float)
-        # np.minimum/maximum: np.clip's Python wrapper costs more than the whole vector-env step budget allows
+        # np.minimum/maximum rather than np.clip: the latter's wrapper costs ~4 µs, a tenth of a vector-env step
         v = np.minimum(np.maximum(voltage, -self.params.v_limit_v), self.params.v_limit_v)
         if self.stroke_mode == "endstop":
             fe = self.endstop_force(state[..., 0], state[..., 1])
