@@ -16,8 +16,9 @@ venv: $(STAMP)
 demo: $(STAMP)
 	$(VENV)/bin/python -m ilc_trainer --config configs/exp13.yaml
 
+# One BLAS thread: the suite builds many small models and 2 cores are shared with torch.
 test: $(STAMP)
-	$(VENV)/bin/python -m pytest -q
+	OPENBLAS_NUM_THREADS=1 $(VENV)/bin/python -m pytest -q
 
 benchmark: $(STAMP)
 	$(VENV)/bin/python scripts/benchmark.py
