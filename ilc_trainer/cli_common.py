@@ -30,7 +30,7 @@ def config_from_args(args: argparse.Namespace) -> Config:
     if args.out is not None:
         overrides.append(f"output.dir={args.out}")
     if getattr(args, "rerun", None) is not None:
-        overrides.append(f"output.rerun={args.rerun}")
+        overrides.append(f"output.rerun='{args.rerun}'")  # quoted: YAML reads a bare off as False
     if getattr(args, "rerun_url", None) is not None:
         overrides.append(f"output.rerun_url={args.rerun_url}")
     return load_config(args.config, overrides)

@@ -105,6 +105,7 @@ class ILCConfig(_Section):
     init_points: int = Field(10000, ge=2, description="samples of noise and ramps in the initial buffer")
     init_ramp_fraction: float = Field(0.5, ge=0, le=1, description="share of the initial buffer in ramps")
     init_noise_cutoff_hz: float | None = Field(None, gt=0, description="low-pass the initial noise (None: white)")
+    keep_initial: bool = Field(True, description="keep the initial noise and ramps in the buffer for good (paper: False)")
     # -- beyond the paper (paper.yaml turns these off) ---------------------------------------------
     offset_mode: Literal["random", "least_squares"] = Field(
         "least_squares", description="random: the paper's draws; least_squares: also refit b = mean(F - F_ref)")
@@ -118,6 +119,8 @@ class ILCConfig(_Section):
     def _windows(self) -> "ILCConfig":
         if self.m % self.decimation:
             raise ValueError(f"decimation ({self.decimation}) must divide m ({self.m})")
+        if self.keep_initial and self.init_points >= self.buffer_size:
+            raise ValueError(f"keep_initial needs buffer_size ({self.buffer_size}) above init_points ({self.init_points})")
         return self
 
 
@@ -176,6 +179,12 @@ class OutputConfig(_Section):
     rerun: Literal["save", "spawn", "connect", "off"] = "save"
     rerun_url: str | None = Field(None, description="gRPC URL for rerun: connect")
     figures: bool = True
+
+    @field_validator("rerun", mode="before")
+    @classmethod
+    def _yaml_off(cls, v: Any) -> Any:
+        # YAML 1.1 reads a bare `off` as False
+        return "off" if v is False else v
 
 
 class Config(_Section):

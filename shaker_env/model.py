@@ -31,6 +31,8 @@ from shaker_env.params import ShakerParams
 StrokeMode = Literal["terminate", "endstop", "ignore"]
 STROKE_MODES: tuple[str, ...] = ("terminate", "endstop", "ignore")
 OUTPUTS: tuple[str, ...] = ("force", "displacement", "velocity")
+#: penetration over which the end-stop damping builds up, m
+ENDSTOP_ENGAGE_M = 1e-3
 
 
 @dataclass
@@ -157,7 +159,10 @@ class ShakerModel:
         """Contact force on the mass (N) from the end stops, zero inside +-stroke (push only)."""
         s = self.params.stroke_m
         over = np.abs(displacement_m) - s
-        f = -np.sign(displacement_m) * (self.endstop_stiffness_n_per_m * over) - self.endstop_damping_n_s_per_m * velocity_m_s
+        # The damping grows over the first millimetre of penetration (as in Hunt-Crossley contact), so a
+        # mass that merely touches the stop feels no jump in force.
+        engage = np.clip(over / ENDSTOP_ENGAGE_M, 0.0, 1.0)
+        f = -np.sign(displacement_m) * (self.endstop_stiffness_n_per_m * over) - engage * self.endstop_damping_n_s_per_m * velocity_m_s
         # A contact can only push the mass back, never pull it into the stop.
         f = np.where(np.sign(f) == -np.sign(displacement_m), f, 0.0)
         return np.where(over > 0, f, 0.0)

@@ -595,10 +595,10 @@ _PARAMS: dict[str, dict[str, tuple[Any, Callable[[Any], Any]]]] = {
     "walking": {"pace_hz": (1.75, _number(1.0, 3.0)), "amplitude": (1.0, _amplitude("walking", 2.0)),
                 "pace_jitter": (0.03, _number(0.0, 0.3)), "amplitude_jitter": (0.08, _number(0.0, 0.5))},
     "static_random": {"amplitude": ("low", _amplitude("static_random", 0.5)),
-                      "band_hz": ((0.5, 8.0), _pair(0.05, 45.0))},
+                      "band_hz": ((0.2, 8.0), _pair(0.05, 45.0))},
     "in_motion_random": {"amplitude": ("low", _amplitude("in_motion_random", 0.8)),
                          "pace_range_hz": ((1.0, 2.5), _pair(0.5, 4.0)),
-                         "band_hz": ((0.5, 8.0), _pair(0.05, 45.0)),
+                         "band_hz": ((0.2, 8.0), _pair(0.05, 45.0)),
                          "amplitude_jitter": (0.25, _number(0.0, 0.5))},
 }
 
@@ -655,13 +655,14 @@ def synthetic(kind: str, seed: int = 0, fs_hz: float = 1000.0, pad_samples: int 
       single support, both share it around each heel strike); the sum follows the model.
       ``pace_jitter`` [0.03], ``amplitude_jitter`` [0.08].
     - ``"static_random"``: feet stay on the ground; the dynamic force is white noise band-limited
-      to ``band_hz`` [(0.5, 8.0)] (4th-order Butterworth, forward-backward) with RMS
+      to ``band_hz`` [(0.2, 8.0)] (4th-order Butterworth, forward-backward; below about 0.5 Hz
+      the shaker runs out of voltage, so even the optimum cannot follow all of it) with RMS
       ``amplitude`` x W: "low" 0.04 (30 N at 77 kg), "high" 0.12 (91 N), or a number in [0, 0.5].
       Weight also shifts slowly between the feet (cancelling in the sum).
     - ``"in_motion_random"``: moving at a random, non-constant pace: per-cycle pace wanders
       within ``pace_range_hz`` [(1.0, 2.5)], bouncing harmonics with ``amplitude`` as alpha_1
       ("low" 0.10, "high" 0.40) and ``amplitude_jitter`` [0.25], plus band-limited random force
-      in ``band_hz`` [(0.5, 8.0)] of RMS alpha_1 W / 4; the feet alternate.
+      in ``band_hz`` [(0.2, 8.0)] of RMS alpha_1 W / 4; the feet alternate.
 
     Common parameters: ``duration_s`` [20.0] (1-3600 s), ``mass_kg`` [77.0] (W = mass_kg x 9.81),
     ``noise_n`` [2.0] (insole noise, N RMS per foot), ``ramp_s`` [1.0] (the motion fades in and

@@ -1,0 +1,98 @@
+"""Pieces the baselines (``optimal``, ``twr``) share: input checks, limits, feasibility, summaries."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from shaker_env.metrics import evaluate
+from shaker_env.model import ShakerModel
+
+
+def check_reference(reference_n: np.ndarray, name: str = "reference_n") -> np.ndarray:
+    """``reference_n`` as a finite 1-D float array of at least 2 samples, else a ``ValueError``."""
+    ref = np.asarray(reference_n, dtype=float)
+    if ref.ndim != 1:
+        raise ValueError(f"{name}: expected a 1-D force signal, got shape {ref.shape}")
+    if ref.size < 2:
+        raise ValueError(f"{name}: expected at least 2 samples, got {ref.size}")
+    if not np.all(np.isfinite(ref)):
+        raise ValueError(f"{name}: contains NaN or infinite samples")
+    return ref
+
+
+def voltage_bound(model: ShakerModel, v_max_v: float | None, name: str = "v_max") -> float:
+    """The drive bound actually usable: ``v_max_v`` (default: the amplifier limit), at most the limit.
+
+    A bound above ``params.v_limit_v`` would be meaningless because the model saturates there.
+    """
+    limit = model.params.v_limit_v
+    if v_max_v is None:
+        return float(limit)
+    if not np.isfinite(v_max_v) or v_max_v <= 0:
+        raise ValueError(f"{name}: expected a finite voltage bound > 0 V, got {v_max_v!r}")
+    return float(min(v_max_v, limit))
+
+
+#: relative margin kept below the stroke: the end-stop model steps sample by sample and differs from
+#: the whole-signal filter by ~1e-10 m, and its contact damping acts at any penetration, so a drive
+#: planned exactly at the stroke could touch the stop in an ``endstop`` simulation
+STROKE_MARGIN = 1e-7
+
+
+def usable_stroke_m(model: ShakerModel, stroke_m: float | None = None) -> float:
+    """The displacement bound the baselines plan for: ``(1 - STROKE_MARGIN)`` x the stroke (at most the device's)."""
+    if stroke_m is not None and (not np.isfinite(stroke_m) or stroke_m <= 0):
+        raise ValueError(f"stroke_m: expected a finite stroke > 0 m, got {stroke_m!r}")
+    stroke = model.params.stroke_m if stroke_m is None else min(stroke_m, model.params.stroke_m)
+    return float(stroke * (1.0 - STROKE_MARGIN))
+
+
+def linear_twin(model: ShakerModel) -> ShakerModel:
+    """``model`` itself when it is linear, else the same plant with ``stroke_mode="ignore"``.
+
+    Inside the stroke the end-stop model is exactly linear, so feasibility checks and iterations on
+    drives that never leave the stroke can use the fast whole-signal filter path.
+    """
+    if model.stroke_mode != "endstop":
+        return model
+    return ShakerModel(model.params, fs_hz=model.fs_hz, stroke_mode="ignore")
+
+
+def best_offset_n(reference_n: np.ndarray, force_n: np.ndarray) -> float:
+    """The least-squares reference offset for a given force: ``mean(force - reference)``, N."""
+    return float(np.mean(np.asarray(force_n) - np.asarray(reference_n)))
+
+
+def history_entry(iteration: int, reference_n: np.ndarray, offset_n: float, force_n: np.ndarray,
+                  wall_s: float, tolerance_n: float, fs_hz: float, **extra: Any) -> dict[str, Any]:
+    """One history row like the trainer's: iteration, rmse_n, opr_pct, offset_n, wall_s (+ extras)."""
+    m = evaluate(np.asarray(reference_n) + offset_n, force_n, tolerance_n=tolerance_n, fs_hz=fs_hz)
+    row: dict[str, Any] = {"iteration": int(iteration), "rmse_n": m["rmse_n"], "opr_pct": m["opr_pct"],
+                           "offset_n": float(offset_n), "wall_s": float(wall_s)}
+    row.update({k: (float(v) if isinstance(v, (np.floating, float)) else v) for k, v in extra.items()})
+    return row
+
+
+def rerun_logger(config: Any, method: str, v_max_v: float) -> Any:
+    """The shared :class:`ilc_trainer.rerun_log.RerunLogger` for a baseline's run directory.
+
+    Mode, URL and run directory come from the config (``output.rerun`` ``off`` gives a no-op
+    logger). Use it as a context manager so ``run.rrd`` is published when the run ends.
+    """
+    import yaml
+
+    from ilc_trainer.rerun_log import RerunLogger
+
+    return RerunLogger(config.run_dir(method), config.output.rerun, name=f"{config.name} {method}",
+                       config_yaml=yaml.safe_dump(config.to_dict(), sort_keys=False), v_max=v_max_v,
+                       stroke_m=config.shaker_params().stroke_m, url=config.output.rerun_url)
+
+
+def log_row(logger: Any, row: dict[str, Any], best_rmse_n: float, reference_n: np.ndarray, drive_v: np.ndarray,
+            force_n: np.ndarray, displacement_m: np.ndarray, fs_hz: float) -> None:
+    """Send one history row and its signals to ``logger`` (the reference is compared with the row's offset)."""
+    logger.log_iteration(int(row["iteration"]), rmse_n=row["rmse_n"], opr_pct=row["opr_pct"],
+                         best_rmse_n=best_rmse_n, reference_n=np.asarray(reference_n) + row["offset_n"],
+                         simulated_n=force_n, drive_v=drive_v, displacement_m=displacement_m, fs_hz=fs_hz)

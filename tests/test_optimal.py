@@ -1,0 +1,238 @@
+"""The constrained optimum: it is the model's own QP, it is optimal, it honours both limits."""
+
+import numpy as np
+import pytest
+from scipy import optimize, signal
+
+from baselines.optimal import solve_optimal
+from baselines.twr import twr_solve
+from shaker_env.model import ShakerModel
+
+
+def band_limited(n: int, f_lo_hz: float, f_hi_hz: float, seed: int, fs_hz: float = 1000.0) -> np.ndarray:
+    """Zero-phase band-limited noise of unit peak."""
+    b, a = signal.butter(4, [f_lo_hz, f_hi_hz], btype="band", fs=fs_hz)
+    x = signal.filtfilt(b, a, np.random.default_rng(seed).standard_normal(n + 2000))[1000:-1000]
+    return x / np.max(np.abs(x))
+
+
+def sse(reference_n, force_n, offset_n):
+    return float(np.sum((reference_n + offset_n - force_n) ** 2))
+
+
+@pytest.fixture(scope="module")
+def model():
+    return ShakerModel()
+
+
+@pytest.fixture(scope="module")
+def demanding(model):
+    """A reference beyond the shaker's reach near resonance: both the stroke and the voltage bind."""
+    t = np.arange(2500) / model.fs_hz
+    ref = 900.0 * np.sin(2 * np.pi * 2.4 * t) * np.sin(np.pi * t / t[-1]) ** 2 + 60 * band_limited(2500, 3, 20, 1)
+    ref = np.pad(ref, 300)
+    return ref, solve_optimal(model, ref)
+
+
+def test_qp_states_are_the_models_simulation(model, demanding):
+    _, sol = demanding
+    sim = model.simulate(sol.qp_drive_v)
+    np.testing.assert_allclose(sim.force_n, sol.qp_force_n, atol=1e-6)
+    np.testing.assert_allclose(sim.displacement_m, sol.qp_displacement_m, atol=1e-9)
+    handed = model.simulate(sol.drive_v)
+    np.testing.assert_array_equal(handed.force_n, sol.force_n)
+    np.testing.assert_array_equal(handed.displacement_m, sol.displacement_m)
+
+
+def test_limits_hold_exactly_and_bind(model, demanding):
+    _, sol = demanding
+    peak_x = np.max(np.abs(sol.displacement_m))
+    peak_v = np.max(np.abs(sol.drive_v))
+    assert peak_x <= model.params.stroke_m
+    assert peak_v <= model.params.v_limit_v
+    # both constraints are active, so the test above is not vacuous
+    assert peak_x > 0.999 * model.params.stroke_m
+    assert peak_v > 0.999 * model.params.v_limit_v
+
+
+def test_certificate_primal_dual_agree(demanding):
+    ref, sol = demanding
+    cert = sol.certificate
+    assert cert["status"] == "Solved"
+    assert cert["duality_gap_rel"] < 1e-6
+    assert cert["primal_objective_n2"] == pytest.approx(cert["dual_objective_n2"], rel=1e-6)
+    assert cert["primal_residual"] < 1e-6 and cert["dual_residual"] < 1e-6
+    # the QP's objective is the handed-out drive's error
+    assert cert["primal_objective_n2"] == pytest.approx(sse(ref, sol.force_n, sol.offset_n), rel=1e-5)
+
+
+def test_no_feasible_perturbation_does_better(model, demanding):
+    """Convex combinations with other feasible drives (zero, TWR's) stay feasible and never cost less."""
+    ref, sol = demanding
+    best = sse(ref, sol.force_n, sol.offset_n)
+    twr = twr_solve(model, ref, iterations=8)
+    assert np.max(np.abs(twr.displacement_m)) <= model.params.stroke_m
+    assert sol.rmse_n <= twr.rmse_n
+    for other in (np.zeros_like(ref), twr.drive_v):
+        for t in (1e-3, 0.1, 0.5, 1.0):
+            drive = (1 - t) * sol.drive_v + t * other
+            sim = model.simulate(drive)
+            assert np.max(np.abs(sim.displacement_m)) <= model.params.stroke_m
+            offset = np.mean(sim.force_n - ref)
+            assert sse(ref, sim.force_n, offset) >= best * (1 - 1e-7)
+
+
+def test_matches_independent_bounded_least_squares(model):
+    """Voltage-bound only (stroke inactive): scipy's BVLS on the impulse-response matrix agrees."""
+    n = 400
+    t = np.arange(n) / model.fs_hz
+    ref = np.pad(400 * np.sin(2 * np.pi * 15 * t) * np.hanning(n), 60)
+    sol = solve_optimal(model, ref)
+    assert np.max(np.abs(sol.displacement_m)) < 0.5 * model.params.stroke_m
+    assert np.max(np.abs(sol.drive_v)) == pytest.approx(model.params.v_limit_v, abs=1e-6)
+
+    h = model.impulse_response(ref.size)
+    g = np.array([np.concatenate([np.zeros(j), h[: ref.size - j]]) for j in range(ref.size)]).T
+    # unknowns [V, b]: minimise |G V - b - ref|^2, |V| <= 5, b free
+    a = np.column_stack([g, -np.ones(ref.size)])
+    lo = np.r_[np.full(ref.size, -5.0), -np.inf]
+    hi = np.r_[np.full(ref.size, 5.0), np.inf]
+    ls = optimize.lsq_linear(a, ref, bounds=(lo, hi), method="bvls", tol=1e-12)
+    assert sse(ref, sol.force_n, sol.offset_n) == pytest.approx(2 * ls.cost, rel=1e-6)
+    # the optimum is unique but weakly conditioned near active bounds: the drives agree to ~mV
+    np.testing.assert_allclose(sol.drive_v, ls.x[:-1], atol=1e-2)
+
+
+def test_reference_the_shaker_can_follow_gives_zero_error(model):
+    drive = np.pad(1.5 * band_limited(3000, 1.0, 15.0, seed=4), 300)
+    ref = model.simulate(drive).force_n
+    assert np.sqrt(np.mean(ref**2)) > 10.0
+    sol = solve_optimal(model, ref)
+    assert sol.rmse_n < 1e-3
+    assert abs(sol.offset_n) < 1e-3
+    assert sol.certificate["status"] == "Solved"
+
+
+def test_offset_optimisation_only_helps_and_can_be_disabled(model):
+    t = np.arange(1500) / model.fs_hz
+    ref = np.pad(200 * np.sin(2 * np.pi * 3 * t) + 30.0, 200)  # a static part the shaker cannot make
+    with_b = solve_optimal(model, ref)
+    without = solve_optimal(model, ref, optimise_offset=False)
+    assert without.offset_n == 0.0
+    assert with_b.rmse_n < without.rmse_n
+    # the QP's offset variable is the least-squares offset of its force, and the offset is really used
+    assert with_b.offset_n == pytest.approx(np.mean(with_b.force_n - ref), abs=1e-9)
+    assert with_b.certificate["qp_offset_n"] == pytest.approx(with_b.offset_n, abs=1e-4)
+    assert with_b.offset_n < -5.0
+
+
+def test_endstop_model_gives_the_same_optimum(model, demanding):
+    ref, sol = demanding
+    endstop = ShakerModel(model.params, fs_hz=model.fs_hz, stroke_mode="endstop")
+    sol_e = solve_optimal(endstop, ref)
+    np.testing.assert_allclose(sol_e.force_n, sol.force_n, atol=1e-6)
+
+
+def test_bounds_are_capped_at_the_device_limits(model):
+    ref = np.pad(100 * np.sin(2 * np.pi * 5 * np.arange(500) / 1000), 50)
+    sol = solve_optimal(model, ref, v_max_v=12.0, stroke_m=0.5)
+    assert sol.certificate["v_max_v"] == model.params.v_limit_v
+    assert sol.certificate["stroke_m"] == model.params.stroke_m
+    small = solve_optimal(model, ref, v_max_v=1.0)
+    assert np.max(np.abs(small.drive_v)) <= 1.0
+    assert small.rmse_n > sol.rmse_n
+
+
+@pytest.mark.parametrize(
+    "kwargs,ref,match",
+    [
+        ({}, np.array([0.0, np.nan, 1.0]), "reference_n.*NaN"),
+        ({}, np.zeros((2, 5)), "reference_n.*1-D"),
+        ({"v_max_v": -1.0}, np.zeros(10), "v_max"),
+        ({"stroke_m": 0.0}, np.zeros(10), "stroke_m"),
+        ({"tolerance": 0.0}, np.zeros(10), "tolerance"),
+    ],
+)
+def test_bad_input_is_a_clear_value_error(model, kwargs, ref, match):
+    with pytest.raises(ValueError, match=match):
+        solve_optimal(model, ref, **kwargs)
+
+
+# -- config, run() and the CLI ---------------------------------------------------------------------
+def _fake_synthetic(force_n, fs_hz=1000.0):
+    from shaker_env.references import Reference
+
+    def synthetic(kind, seed=0, fs_hz=fs_hz, pad_samples=0, **params):
+        return Reference(np.pad(force_n, pad_samples), fs_hz, pad_samples, 0.0, {"kind": kind, "seed": seed})
+
+    return synthetic
+
+
+@pytest.fixture
+def config_file(tmp_path, monkeypatch):
+    """A config whose synthetic reference is a short demanding signal (independent of the generators)."""
+    import yaml
+
+    from shaker_env import references
+
+    t = np.arange(2000) / 1000.0
+    force = 500.0 * np.sin(2 * np.pi * 2.4 * t) * np.sin(np.pi * t / t[-1]) ** 2 + 40 * band_limited(2000, 3, 20, 2)
+    monkeypatch.setattr(references, "synthetic", _fake_synthetic(force), raising=False)
+    path = tmp_path / "exp.yaml"
+    path.write_text(yaml.safe_dump({
+        "name": "t", "reference": {"synthetic": "static_random", "pad_samples": 200},
+        "optimal": {"v_max": 5.0}, "twr": {"iterations": 5}, "output": {"rerun": "save", "figures": True},
+    }))
+    return path
+
+
+def test_cli_writes_a_run_directory_with_the_certificate(config_file, tmp_path, capsys):
+    import json
+
+    from baselines import optimal
+    from ilc_trainer.config import load_config
+
+    out = tmp_path / "run"
+    assert optimal.main(["--config", str(config_file), "--out", str(out)]) == 0
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["method"] == "optimal"
+    assert doc["certificate"]["status"] == "Solved" and doc["solver_status"] == "Solved"
+    assert doc["duality_gap_rel"] < 1e-6
+    drive = np.genfromtxt(out / "drive.csv", delimiter=",", names=True)
+    force = np.genfromtxt(out / "force.csv", delimiter=",", names=True)
+    assert np.max(np.abs(drive["voltage_v"])) <= 5.0
+    assert np.max(np.abs(force["displacement_m"])) <= 0.08
+    # the written files are the re-simulation of the written drive against the written reference
+    model = load_config(config_file).build_model()
+    sim = model.simulate(drive["voltage_v"])
+    np.testing.assert_allclose(force["simulated_n"], sim.force_n, rtol=1e-6, atol=1e-4)
+    rmse = np.sqrt(np.mean((force["reference_n"] - force["simulated_n"]) ** 2))
+    assert doc["rmse_n"] == pytest.approx(rmse, rel=1e-5)
+    assert "RMSE" in capsys.readouterr().out
+    assert (out / "run.rrd").stat().st_size > 0
+
+
+def test_cli_reports_a_bad_config_key_in_one_line(config_file, capsys):
+    from baselines import optimal
+
+    assert optimal.main(["--config", str(config_file), "--set", "optimal.vmax=3"]) == 2
+    err = capsys.readouterr().err
+    assert "optimal.vmax" in err and "v_max" in err and "Traceback" not in err
+
+
+def test_run_with_a_real_synthetic_reference(tmp_path):
+    from shaker_env import references
+
+    if not hasattr(references, "synthetic"):
+        pytest.skip("shaker_env.references.synthetic not written yet")
+    from baselines import optimal
+    from ilc_trainer.config import config_from_dict
+
+    cfg = config_from_dict({"reference": {"synthetic": "static_random", "seed": 1, "duration_s": 5.0},
+                            "output": {"dir": str(tmp_path / "run"), "rerun": "off"}})
+    result = optimal.run(cfg)
+    ref = cfg.build_reference()
+    np.testing.assert_array_equal(result.reference.force_n, ref.force_n)
+    assert result.extra["certificate"]["status"] == "Solved"
+    assert np.max(np.abs(result.displacement_m)) <= cfg.shaker_params().stroke_m
+    assert np.max(np.abs(result.drive_v)) <= cfg.optimal.v_max
