@@ -124,11 +124,19 @@ def metrics_table(metrics: dict[str, Any], stroke_m: float | None = None) -> lis
     if peak_disp is not None and stroke_m:
         disp += f" ({100 * peak_disp / stroke_m:.0f} % of the ±{1e3 * stroke_m:g} mm stroke)"
     lines.append(f"| peak displacement | {disp} | | |")
-    lines.append(f"| peak drive voltage | {_fmt(metrics.get('peak_voltage_v'), '.3f', 'V')} | | |")
+    volts = _fmt(metrics.get("peak_voltage_v"), ".3f", "V")
+    if _number(metrics.get("v_max")):
+        volts += f" (limit ±{metrics['v_max']:g} V)"
+    lines.append(f"| peak drive voltage | {volts} | | |")
     lines.append(f"| reference offset | {_fmt(metrics.get('offset_n'), '.3g', 'N')} | | |")
     iterations = _iterations(metrics)
     if iterations is not None:
-        lines.append(f"| iterations (best: {metrics.get('best_iteration', 'n/a')}) | {iterations} | | |")
+        stop = f"; stop: {metrics['stop_reason']}" if metrics.get("stop_reason") else ""
+        lines.append(f"| iterations (best: {metrics.get('best_iteration', 'n/a')}{stop}) | {iterations} | | |")
+    for key, label, unit in (("rmse_slope_n_per_it", "RMSE slope per iteration (Table 7)", "N/it"),
+                             ("opr_slope_pct_per_it", "OPR slope per iteration (Table 7)", "%/it")):
+        if _number(metrics.get(key)) is not None:
+            lines.append(f"| {label} | {_fmt(metrics[key], '+.3g', unit)} | | |")
     lines.append(f"| wall time | {_fmt(metrics.get('wall_s'), '.1f', 's')} | | |")
     return lines
 
@@ -147,14 +155,15 @@ def _link(target: Path, base_dir: Path) -> str:
 def _run_section(run_dir: Path, base_dir: Path, heading: str) -> list[str]:
     metrics = read_metrics(run_dir)
     lines = [heading, ""]
-    lines += metrics_table(metrics, _stroke_m(run_dir))
+    stroke_m = _number(metrics.get("stroke_m")) or _stroke_m(run_dir)
+    lines += metrics_table(metrics, stroke_m)
     lines.append("")
     for png in _figures(run_dir):
         caption = FIGURES.get(png.name, png.stem.replace("_", " "))
         lines += [f"**{caption}**", "", f"![{caption}]({_link(png, base_dir)})", ""]
     if (run_dir / "run.rrd").is_file():
-        lines += [f"In the Rerun viewer: `python -m ilc_trainer view {run_dir.as_posix()}` "
-                  "(add `--web` for the browser).", ""]
+        view = f"python -m ilc_trainer view {run_dir.as_posix()}"
+        lines += [f"In the Rerun viewer: `{view}` (add `--web` for the browser).", ""]
     return lines
 
 
@@ -199,9 +208,8 @@ def write_comparison_report(run_dirs: Sequence[str | Path], out_path: str | Path
     all_metrics = [read_metrics(d) for d in runs]
     header = ["run", "method", "RMSE (N)", "OPR (%)", *ACCEPTANCE, "accepted", "peak disp. (mm)",
               "peak V", "iterations", "wall (s)"]
-    lines = [f"# {title}", "",
-             "Acceptance bands (Section 5.1.1 of the paper): "
-             + ", ".join(f"{k} {_band_text(k)}" for k in ACCEPTANCE) + ".", "",
+    bands = ", ".join(f"{k} {_band_text(k)}" for k in ACCEPTANCE)
+    lines = [f"# {title}", "", f"Acceptance bands (Section 5.1.1 of the paper): {bands}.", "",
              "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for run_dir, m in zip(runs, all_metrics):
         anchor = _anchor(_run_label(run_dir, base_dir))

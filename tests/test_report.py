@@ -1,0 +1,98 @@
+"""report.md for one run and for many: metrics, acceptance per the paper's bands, figures inline."""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ilc_trainer.outputs import RunResult, write_run
+from ilc_trainer.report import ReportError, band_check, write_comparison_report, write_report
+from shaker_env.model import ShakerModel
+from shaker_env.references import Reference
+
+
+def fake_run(run_dir: Path, method: str = "ilc", **metrics: float) -> Path:
+    """A run directory with a hand-written metrics.json, config.yaml and empty PNG files."""
+    run_dir.mkdir(parents=True)
+    doc = {"method": method, "rmse_n": 12.5, "opr_pct": 61.0, "r": 0.1, "e": 0.2, "c": 0.9,
+           "peak_displacement_m": 0.04, "peak_voltage_v": 3.2, "offset_n": 1.5, "wall_s": 10.0,
+           "tolerance_n": 10.0, "best_iteration": 2, "history": [{"iteration": i} for i in range(3)]}
+    doc.update(metrics)
+    (run_dir / "metrics.json").write_text(json.dumps(doc))
+    (run_dir / "config.yaml").write_text("shaker: {stroke_m: 0.08}\n")
+    for name in ("spectrum.png", "time_domain.png", "extra_plot.png"):
+        (run_dir / name).write_bytes(b"")
+    return run_dir
+
+
+def table_row(text: str, label: str) -> list[str]:
+    (line,) = [ln for ln in text.splitlines() if ln.startswith(f"| {label}")]
+    return [cell.strip() for cell in line.strip("|").split("|")]
+
+
+def test_bands_are_the_papers() -> None:
+    # r <= 0.2, e <= 0.35, c >= 0.8 (Section 5.1.1); edges included, NaN is not judged
+    assert band_check({"r": 0.2}, "r") is True and band_check({"r": 0.2001}, "r") is False
+    assert band_check({"e": 0.35}, "e") is True and band_check({"e": 0.36}, "e") is False
+    assert band_check({"c": 0.8}, "c") is True and band_check({"c": 0.79}, "c") is False
+    assert band_check({"c": float("nan")}, "c") is None and band_check({}, "r") is None
+
+
+def test_report_table_acceptance_and_figures(tmp_path: Path) -> None:
+    run = fake_run(tmp_path / "exp1", e=0.5, accepted=False)
+    text = write_report(run).read_text()
+    assert text.startswith("# Run `exp1` (ilc)")
+    assert table_row(text, "r,")[1:] == ["0.1", "≤ 0.2", "yes"]
+    assert table_row(text, "e,")[1:] == ["0.5", "≤ 0.35", "**no**"]
+    assert table_row(text, "c,")[1:] == ["0.9", "≥ 0.8", "yes"]
+    assert table_row(text, "**accepted**")[1] == "**no**"
+    assert table_row(text, "peak displacement")[1] == "40.00 mm (50 % of the ±80 mm stroke)"
+    assert table_row(text, "iterations")[1] == "3"
+    # figures inline, the known ones first in their order, then the others by name
+    images = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
+    assert images == ["time_domain.png", "spectrum.png", "extra_plot.png"]
+
+
+def test_missing_or_bad_metrics_are_clear_errors(tmp_path: Path) -> None:
+    with pytest.raises(ReportError, match="metrics.json: missing"):
+        write_report(tmp_path)
+    (tmp_path / "metrics.json").write_text('{"rmse_n": 1,\n "r": }')
+    with pytest.raises(ReportError, match="metrics.json: line 2: not valid JSON"):
+        write_report(tmp_path)
+
+
+def test_comparison_report_links_relative_to_its_folder(tmp_path: Path) -> None:
+    a = fake_run(tmp_path / "runs" / "exp13" / "ilc")
+    b = fake_run(tmp_path / "runs" / "exp13" / "twr", method="twr", c=0.5, accepted=False)
+    out = write_comparison_report([a, b], tmp_path / "reports" / "comparison.md", title="Exp 13")
+    text = out.read_text()
+    assert text.startswith("# Exp 13")
+    rows = [ln for ln in text.splitlines() if ln.startswith("| [")]
+    assert len(rows) == 2
+    assert "| twr |" in rows[1] and "0.500 ✗" in rows[1] and "| **no** |" in rows[1]
+    assert "../runs/exp13/ilc/time_domain.png" in text and "../runs/exp13/twr/spectrum.png" in text
+    assert "## ../runs/exp13/ilc" not in text  # outside the report's folder: labelled by name
+    with pytest.raises(ReportError, match="no run directories"):
+        write_comparison_report([], tmp_path / "x.md")
+
+
+def test_write_run_produces_the_report_with_real_figures(tmp_path: Path) -> None:
+    fs_hz = 1000.0
+    t_s = np.arange(2000) / fs_hz
+    model = ShakerModel(fs_hz=fs_hz)
+    drive = 0.5 * np.sin(2 * np.pi * 3 * t_s)
+    sim = model.simulate(drive)
+    reference = Reference(force_n=sim.force_n * 1.05, fs_hz=fs_hz, pad_samples=0, removed_offset_n=0.0, meta={})
+    result = RunResult(method="twr", reference=reference, offset_n=0.0, drive_v=drive, force_n=sim.force_n,
+                       displacement_m=sim.displacement_m,
+                       history=[{"iteration": i, "rmse_n": 3.0 - i, "opr_pct": 50.0 + i} for i in range(3)])
+    doc = write_run(result, {"tolerance_n": 10.0, "shaker": {"stroke_m": 0.08}}, tmp_path)
+    text = (tmp_path / "report.md").read_text()
+    assert table_row(text, "r,")[1] == f"{doc['r']:.4g}"  # the metrics write_run computed
+    for png in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text):
+        assert (tmp_path / png).stat().st_size > 1000  # real PNGs, linked by relative path
+    assert "convergence.png" in text
