@@ -109,9 +109,10 @@ class ILCConfig(_Section):
     # -- beyond the paper (paper.yaml turns these off) ---------------------------------------------
     offset_mode: Literal["random", "least_squares"] = Field(
         "least_squares", description="random: the paper's draws; least_squares: also refit b = mean(F - F_ref)")
-    refine_steps: int = Field(200, ge=0, description="gradient-ILC trials on the model per iteration (0: paper)")
-    refine_stroke_margin: float = Field(0.02, ge=0, lt=1, description="stroke share kept free by the refinement")
-    refine_stroke_weight: float = Field(1.0, gt=0, description="stroke penalty curvature relative to the force term")
+    refine_steps: int = Field(300, ge=0, description="gradient-ILC trials on the model per iteration (0: paper)")
+    refine_stroke_margin: float = Field(0.005, ge=0, lt=1, description="stroke share kept free by the refinement")
+    refine_stroke_weight: float = Field(4.0, gt=0, description="stroke term's curvature relative to the force term's")
+    refine_dual_every: int = Field(50, ge=1, description="trials between stroke-multiplier updates")
     min_improvement: float = Field(0.0, ge=0, lt=1, description="relative RMSE drop that counts as an improvement")
     time_budget_s: float | None = Field(None, gt=0, description="stop starting iterations after this wall time, s")
 

@@ -18,11 +18,11 @@ from typing import TYPE_CHECKING, Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from shaker_env.io import atomic_write_bytes  # noqa: E402
-from shaker_env.metrics import magnitude_spectra  # noqa: E402
+from shaker_env.io import atomic_write_bytes
+from shaker_env.metrics import magnitude_spectra
 
 if TYPE_CHECKING:
     from ilc_trainer.outputs import RunResult
@@ -53,7 +53,7 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
-def time_domain(result: "RunResult", path: Path, tolerance_n: float = 10.0) -> Path:
+def time_domain(result: RunResult, path: Path, tolerance_n: float = 10.0) -> Path:
     """Fig. 14: reference (blue) and simulated force (red) over time."""
     fig, ax = plt.subplots(figsize=(11, 3.8), constrained_layout=True)
     ax.plot(result.t_s, result.compared_reference_n, color=REFERENCE_COLOR, lw=0.8, label="reference")
@@ -90,7 +90,7 @@ def convergence(history: list[dict[str, Any]], path: Path, method: str = "ilc") 
     return _save(fig, path)
 
 
-def spectrum(result: "RunResult", path: Path, f_max_hz: float = 20.0) -> Path:
+def spectrum(result: RunResult, path: Path, f_max_hz: float = 20.0) -> Path:
     """Fig. 18: magnitude spectra of the reference and the simulated force up to ``f_max_hz``."""
     spec = magnitude_spectra(result.compared_reference_n, result.force_n, result.reference.fs_hz)
     band = (spec["freqs_hz"] > 0) & (spec["freqs_hz"] <= f_max_hz)
@@ -103,7 +103,7 @@ def spectrum(result: "RunResult", path: Path, f_max_hz: float = 20.0) -> Path:
     return _save(fig, path)
 
 
-def displacement(result: "RunResult", path: Path, stroke_m: float = 0.08) -> Path:
+def displacement(result: RunResult, path: Path, stroke_m: float = 0.08) -> Path:
     """Fig. 13: the moving mass's displacement with the end-of-stroke limits (red lines)."""
     fig, ax = plt.subplots(figsize=(11, 3.2), constrained_layout=True)
     ax.plot(result.t_s, 100 * result.displacement_m, color=REFERENCE_COLOR, lw=0.8, label="displacement")
@@ -111,14 +111,14 @@ def displacement(result: "RunResult", path: Path, stroke_m: float = 0.08) -> Pat
         ax.axhline(sign * 100 * stroke_m, color=SIMULATED_COLOR, lw=1.2, label="stroke limit" if sign > 0 else None)
     peak = float(np.max(np.abs(result.displacement_m)))
     ax.set(xlabel="time (s)", ylabel="displacement (cm)",
-           title=f"{result.method}: peak {100 * peak:.2f} cm of +-{100 * stroke_m:.1f} cm")
+           title=f"{result.method}: peak {100 * peak:.2f} cm of ±{100 * stroke_m:.1f} cm")
     ax.set_ylim(-125 * stroke_m, 125 * stroke_m)
     ax.legend(loc="upper right")
     ax.grid(alpha=0.3)
     return _save(fig, path)
 
 
-def write_figures(result: "RunResult", run_dir: str | Path, stroke_m: float = 0.08, tolerance_n: float = 10.0) -> list[Path]:
+def write_figures(result: RunResult, run_dir: str | Path, stroke_m: float = 0.08, tolerance_n: float = 10.0) -> list[Path]:
     """Write the figures of ``result`` into ``run_dir``; returns the paths written."""
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)

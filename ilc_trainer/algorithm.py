@@ -1,0 +1,449 @@
+"""The iterative-ANN drive-signal algorithm (Table 3), top to bottom.
+
+::
+
+    initial buffer: noise and ramps over -v_max..+v_max                     (Fig. 7)
+    while unimproved < max_unimproved and iteration < max_iterations:
+        train the MLP on pairs simulated from the buffer (Rprop, Table 2)     (Fig. 8)
+        roll the MLP out as the policy for p offsets around the best offset,
+            as one batched rollout of the shaker model                        (Fig. 9)
+        [beyond the paper] refit each offset by least squares; continue the
+            gradient-ILC trials on the model (restarting at the network's
+            drive whenever it beats the best drive)
+        append the drive samples whose force is within the tolerance         (Fig. 10, OPR)
+        assess by RMSE, keep the best drive, count unimproved iterations      (Fig. 11)
+        checkpoint (weights, buffer, best drive, RNG states)
+
+Every drive that may be handed out is first made safe (:func:`make_safe`): clipped to +-v_max and, if
+its simulated displacement would leave +-stroke, scaled down until it does not.
+
+The refinement is a gradient (steepest-descent) ILC update ``u <- P(u - gamma (G^T e + rho D^T s))``
+with Nesterov momentum carried across iterations: ``e`` is the force error of the trial (the plant's
+response), ``G^T`` and ``D^T`` the adjoints of the linear model's voltage-to-force and
+voltage-to-displacement convolutions (``lfilter`` on the time-reversed signal), ``s`` the
+displacement beyond the stroke shifted by augmented-Lagrangian multipliers (so the stroke limit
+holds exactly at convergence) and ``P`` the clip to +-v_max. It converges to the constrained optimum
+of the model; its drive joins the buffer, so the network keeps learning the inverse from good data.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from scipy import signal, special
+
+from ilc_trainer.buffer import VoltageBuffer, initial_voltages
+from ilc_trainer.config import Config, ConfigError
+from ilc_trainer.network import InverseMLP, train_rprop
+from ilc_trainer.outputs import RunResult
+from shaker_env.metrics import evaluate, rmse
+from shaker_env.model import ShakerModel
+from shaker_env.observation import ObservationSpec
+
+#: displacement kept below this share of the stroke by :func:`make_safe` (rounding headroom)
+SAFE_STROKE_SHARE = 0.999
+
+
+# -- the pieces --------------------------------------------------------------------------------------
+@dataclass
+class Rollout:
+    """Batched rollout of the policy: arrays ``(p, n)``."""
+
+    offsets_n: np.ndarray
+    drive_v: np.ndarray
+    force_n: np.ndarray
+    displacement_m: np.ndarray
+
+
+def rollout(net: InverseMLP, spec: ObservationSpec, model: ShakerModel, reference_n: np.ndarray,
+            offsets_n: np.ndarray, chunk: int = 4096) -> Rollout:
+    """Fig. 9 for ``p`` offsets at once: the network as the policy over the whole padded reference.
+
+    At each instant ``i`` the observation is exactly ``spec.build(reference_n + offset, V, F, [i])``
+    (future reference, past drive, past force); the network's voltage drives ``model.step`` for the
+    whole batch. The future-reference part of the first layer does not depend on the policy, so it is
+    computed for all instants up front; the loop only adds the past-drive and past-force parts.
+    """
+    offsets = np.atleast_1d(np.asarray(offsets_n, dtype=float))
+    refs = np.asarray(reference_n, dtype=float)[None, :] + offsets[:, None]
+    p, n = refs.shape
+    m, d, w = spec.m, spec.decimation, spec.window
+    w1, b1, w2, b2 = net.numpy_weights()
+    w_ref = w1[:, :w].T / np.float32(spec.force_scale_n)
+    w_v = np.ascontiguousarray(w1[:, w:2 * w].T / np.float32(spec.v_max))
+    w_f = np.ascontiguousarray(w1[:, 2 * w:].T / np.float32(spec.force_scale_n))
+
+    # Future-reference contribution for every instant: (p, n, hidden).
+    ref_pad = np.concatenate([refs, np.zeros((p, m))], axis=1).astype(np.float32)
+    fut = spec.future_offsets()
+    pre_ref = np.empty((p, n, w1.shape[0]), dtype=np.float32)
+    for start in range(0, n, chunk):
+        idx = np.arange(start, min(start + chunk, n))
+        pre_ref[:, idx] = ref_pad[:, idx[:, None] + fut[None, :]] @ w_ref + b1
+
+    v_hist = np.zeros((p, m + n), dtype=np.float32)  # m zeros of rest, then the drive
+    f_hist = np.zeros((p, m + n), dtype=np.float32)
+    disp = np.empty((p, n))
+    state = np.zeros((p, 3))
+    v_max = net.v_max
+    for i in range(n):
+        # past window: samples i-m+d-1 .. i-1 with stride d, stored at i+d-1 .. i+m-1
+        h = pre_ref[:, i] + v_hist[:, i + d - 1:i + m:d] @ w_v + f_hist[:, i + d - 1:i + m:d] @ w_f
+        volts = np.clip(special.expit(h) @ w2 + b2, -1.0, 1.0) * v_max
+        state, force, x = model.step(state, volts)
+        v_hist[:, m + i] = volts
+        f_hist[:, m + i] = force
+        disp[:, i] = x
+    drive = v_hist[:, m:].astype(float)
+    return Rollout(offsets, drive, f_hist[:, m:].astype(float), disp)
+
+
+def make_safe(model: ShakerModel, drive_v: np.ndarray, v_max: float) -> tuple[np.ndarray, Any, float]:
+    """Clip to +-v_max and, if the stroke would be exceeded, scale the drive down until it is not.
+
+    Returns ``(drive_v, SimResult, scale)``; ``scale`` is 1 when nothing had to change. Within the
+    stroke the model is linear, so scaling the drive scales the displacement.
+    """
+    drive = np.clip(np.asarray(drive_v, dtype=float), -v_max, v_max)
+    limit = SAFE_STROKE_SHARE * model.params.stroke_m
+    scale = 1.0
+    sim = model.simulate(drive)
+    for _ in range(20):
+        peak = float(np.max(np.abs(sim.displacement_m)))
+        if peak <= limit:
+            return drive, sim, scale
+        factor = 0.999 * limit / peak
+        drive, scale = drive * factor, scale * factor
+        sim = model.simulate(drive)
+    raise RuntimeError("make_safe: could not bring the drive within the stroke")
+
+
+def best_offset_n(reference_n: np.ndarray, force_n: np.ndarray) -> float:
+    """The least-squares reference offset for a given force: ``mean(F - F_ref)``."""
+    return float(np.mean(np.asarray(force_n) - np.asarray(reference_n)))
+
+
+def _lipschitz(b: np.ndarray, a: np.ndarray) -> float:
+    """``max |H(e^jw)|^2``: the largest eigenvalue of ``G^T G`` for the convolution ``G`` of ``(b, a)``."""
+    _, h = signal.freqz(b, a, worN=1 << 15)
+    return float(np.max(np.abs(h)) ** 2)
+
+
+@dataclass
+class RefineState:
+    """Where the gradient-ILC left off: last drive, extrapolated point, momentum and stroke multipliers.
+
+    Keeping it between iterations makes the refinement one long accelerated descent interleaved
+    with network retraining, instead of a restart every iteration.
+    """
+
+    drive_v: np.ndarray
+    extrapolated_v: np.ndarray
+    momentum_t: float = 1.0
+    multipliers: np.ndarray | None = None  # stroke-constraint multipliers (scaled, in m), one per sample
+    steps_done: int = 0
+
+    @classmethod
+    def start(cls, drive_v: np.ndarray) -> RefineState:
+        """A fresh start (no momentum, zero multipliers) at ``drive_v``."""
+        d = np.asarray(drive_v, dtype=float)
+        return cls(d.copy(), d.copy(), 1.0, np.zeros_like(d), 0)
+
+
+def refine(model: ShakerModel, reference_n: np.ndarray, start: RefineState, *, offset_n: float,
+           fit_offset: bool, v_max: float, steps: int, stroke_margin: float = 0.005,
+           stroke_weight: float = 4.0, dual_every: int = 50) -> tuple[RefineState, float]:
+    """Gradient-ILC trials on the model: minimise ``||F(V) - F_ref - b||^2`` over ``|V| <= v_max``,
+    ``|x(V)| <= (1 - stroke_margin) * stroke``.
+
+    Each trial simulates the plant (``model.simulate``) and steps along the adjoint of the linear
+    model (``lfilter`` on the time-reversed error) with Nesterov momentum (FISTA), then clips to
+    +-v_max. The stroke is an augmented-Lagrangian term: the displacement ``x`` shifted by the
+    multipliers ``u`` is pushed back into the limits with curvature ``stroke_weight`` x the force
+    term's, and every ``dual_every`` trials ``u <- excess(x + u)`` (the method of multipliers), so at
+    convergence the limit holds exactly instead of being exceeded as with a plain penalty.
+    ``fit_offset`` re-estimates ``b`` by least squares at each trial (jointly optimal in ``(V, b)``);
+    otherwise ``b`` is ``offset_n``. Returns the new state and the offset; the drive still has to go
+    through :func:`make_safe`.
+    """
+    ref = np.asarray(reference_n, dtype=float)
+    b_f, a_f = model.transfer_function("force")
+    b_x, a_x = model.transfer_function("displacement")
+    lip_f, lip_x = _lipschitz(b_f, a_f), _lipschitz(b_x, a_x)
+    rho = stroke_weight * lip_f / lip_x
+    step = 1.0 / (lip_f + rho * lip_x)
+    limit = (1.0 - stroke_margin) * model.params.stroke_m
+
+    def adjoint(b: np.ndarray, a: np.ndarray, e: np.ndarray) -> np.ndarray:
+        return signal.lfilter(b, a, e[::-1])[::-1]
+
+    def excess(x: np.ndarray) -> np.ndarray:
+        return x - np.clip(x, -limit, limit)
+
+    u, y, t = start.drive_v.copy(), start.extrapolated_v.copy(), float(start.momentum_t)
+    mult = np.zeros_like(u) if start.multipliers is None else start.multipliers.copy()
+    done = int(start.steps_done)
+    offset = float(offset_n)
+    for _ in range(steps):
+        sim = model.simulate(y)
+        if fit_offset:
+            offset = best_offset_n(ref, sim.force_n)
+        err = sim.force_n - ref - offset
+        grad = adjoint(b_f, a_f, err) + rho * adjoint(b_x, a_x, excess(sim.displacement_m + mult))
+        u_next = np.clip(y - step * grad, -v_max, v_max)
+        t_next = 0.5 * (1.0 + np.sqrt(1.0 + 4.0 * t * t))
+        y = u_next + ((t - 1.0) / t_next) * (u_next - u)
+        u, t = u_next, t_next
+        done += 1
+        if done % dual_every == 0:
+            mult = excess(model.simulate(u).displacement_m + mult)
+    if fit_offset and steps:
+        offset = best_offset_n(ref, model.simulate(u).force_n)
+    return RefineState(u, y, t, mult, done), offset
+
+
+def draw_offsets(center_n: float, p: int, range_n: float, rng: np.random.Generator) -> np.ndarray:
+    """The paper's ``p`` offsets drawn uniformly within +-``range_n`` of the previous best."""
+    return center_n + rng.uniform(-range_n, range_n, p)
+
+
+# -- the loop ----------------------------------------------------------------------------------------
+@dataclass
+class TrainerState:
+    """Everything an interrupted run needs to continue exactly (see :mod:`ilc_trainer.checkpoint`)."""
+
+    iteration: int
+    unimproved: int
+    best_rmse_n: float
+    best_offset_n: float
+    best_iteration: int
+    best_drive_v: np.ndarray | None
+    buffer: VoltageBuffer
+    net: InverseMLP
+    rng: np.random.Generator
+    history: list[dict[str, Any]]
+    elapsed_s: float
+    stop_reason: str = ""
+    refine_state: RefineState | None = None
+
+
+def effective_v_max(config: Config) -> float:
+    """``ilc.v_max``, checked against the amplifier limit of the shaker."""
+    v_limit = config.shaker_params().v_limit_v
+    if config.ilc.v_max > v_limit + 1e-12:
+        raise ConfigError(f"{config.source}: ilc.v_max: {config.ilc.v_max:g} V exceeds the shaker's "
+                          f"v_limit_v ({v_limit:g} V)")
+    return float(config.ilc.v_max)
+
+
+def observation_spec(config: Config) -> ObservationSpec:
+    """The env's observation layout for this config (the network's inputs)."""
+    ilc = config.ilc
+    return ObservationSpec(m=ilc.m, decimation=ilc.decimation, v_max=effective_v_max(config))
+
+
+def initial_state(config: Config) -> TrainerState:
+    """Seeded network, initial buffer (Fig. 7) and empty bookkeeping."""
+    ilc = config.ilc
+    torch.manual_seed(config.seed)
+    rng = np.random.default_rng(config.seed)
+    spec = observation_spec(config)
+    net = InverseMLP(spec.size, ilc.hidden, spec.v_max)
+    volts = initial_voltages(spec.v_max, ilc.init_points, rng, ramp_fraction=ilc.init_ramp_fraction,
+                             noise_cutoff_hz=ilc.init_noise_cutoff_hz, fs_hz=config.reference.fs_hz)
+    return TrainerState(iteration=0, unimproved=0, best_rmse_n=float("inf"), best_offset_n=0.0,
+                        best_iteration=0, best_drive_v=None,
+                        buffer=VoltageBuffer(ilc.buffer_size, volts, keep_initial=ilc.keep_initial),
+                        net=net, rng=rng, history=[], elapsed_s=0.0)
+
+
+def run(
+    config: Config,
+    *,
+    run_dir: str | Path | None = None,
+    resume: bool = False,
+    progress: bool = False,
+    logger: Any = None,
+    on_iteration: Callable[[TrainerState], None] | None = None,
+) -> RunResult:
+    """Run the iterative-ANN algorithm on ``config`` and return the best drive.
+
+    Args:
+        config: the experiment (``reference``, ``shaker``, ``ilc``, ``tolerance_n``, ``seed``).
+        run_dir: where to write a checkpoint after every iteration (``None``: no checkpoints).
+        resume: continue from the checkpoint in ``run_dir`` instead of starting afresh.
+        progress: show tqdm bars over iterations and epochs.
+        logger: an object with ``log_iteration`` / ``log_scalars`` (:class:`ilc_trainer.rerun_log.RerunLogger`).
+        on_iteration: called with the state after each iteration's checkpoint.
+    """
+    from ilc_trainer import checkpoint
+
+    ilc = config.ilc
+    torch.set_num_threads(ilc.threads)
+    reference = config.build_reference()
+    ref = reference.force_n
+    model = config.build_model()  # the plant the network drives
+    # Inside the stroke the end-stop plant is exactly linear; the refinement and the safety check keep
+    # drives inside it, so they use the linear twin and its whole-signal filters.
+    linear = model if model.stroke_mode != "endstop" else ShakerModel(model.params, model.fs_hz, "ignore")
+    spec = observation_spec(config)
+    v_max = spec.v_max
+    tol = config.tolerance_n
+    fs = reference.fs_hz
+
+    state = initial_state(config)
+    if resume:
+        if run_dir is None:
+            raise ValueError("resume needs a run directory")
+        checkpoint.load(Path(run_dir), state, config)
+        if logger is not None:
+            for h in state.history:
+                logger.log_scalars(h["iteration"], rmse_n=h["rmse_n"], opr_pct=h["opr_pct"], best_rmse_n=h["best_rmse_n"])
+    t_start = time.perf_counter() - state.elapsed_s
+
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=ilc.max_iterations, initial=state.iteration, desc="iterations", unit="it")
+    try:
+        while not state.stop_reason:
+            if state.unimproved >= ilc.max_unimproved:
+                state.stop_reason = f"{ilc.max_unimproved} iterations without improvement"
+                break
+            if state.iteration >= ilc.max_iterations:
+                state.stop_reason = "max_iterations"
+                break
+            if ilc.time_budget_s is not None and time.perf_counter() - t_start > ilc.time_budget_s:
+                state.stop_reason = "time_budget_s"
+                break
+            t_it = time.perf_counter()
+            state.iteration += 1
+            it = state.iteration
+            rng = state.rng
+
+            # 1. Train the network on pairs simulated from the buffer (Fig. 8).
+            x, y = state.buffer.training_pairs(model, spec)
+            epoch_bar = None
+            if progress:
+                from tqdm.auto import tqdm
+
+                epoch_bar = tqdm(total=ilc.train.epochs, desc=f"epochs (it {it})", unit="ep", leave=False)
+            report = train_rprop(state.net, x, y, ilc.train, rng, epoch_bar)
+            if epoch_bar is not None:
+                epoch_bar.close()
+
+            # 2. The network as the policy, p offsets around the best in one batched rollout (Fig. 9).
+            offsets = draw_offsets(state.best_offset_n, ilc.p_offsets, ilc.offset_range_n, rng)
+            roll = rollout(state.net, spec, model, ref, offsets)
+            candidates = []
+            for k in range(offsets.size):
+                drive_k, sim_k, scale_k = make_safe(linear, roll.drive_v[k], v_max)
+                off_k = best_offset_n(ref, sim_k.force_n) if ilc.offset_mode == "least_squares" else float(offsets[k])
+                candidates.append((rmse(ref + off_k, sim_k.force_n), k, off_k, drive_k, scale_k))
+            ann_rmse, _, ann_offset, ann_drive, ann_scale = min(candidates, key=lambda c: c[0])
+
+            # 3. Beyond the paper: gradient-ILC trials, continuing from where the last ones left off
+            #    unless the network now beats the best drive (then they restart at its drive).
+            drive, offset, source = ann_drive, ann_offset, "network"
+            if ilc.refine_steps > 0:
+                if state.refine_state is None or ann_rmse < state.best_rmse_n:
+                    state.refine_state, start_offset = RefineState.start(ann_drive), ann_offset
+                else:
+                    start_offset = state.best_offset_n
+                state.refine_state, offset = refine(
+                    linear, ref, state.refine_state, offset_n=start_offset,
+                    fit_offset=ilc.offset_mode == "least_squares", v_max=v_max, steps=ilc.refine_steps,
+                    stroke_margin=ilc.refine_stroke_margin, stroke_weight=ilc.refine_stroke_weight,
+                    dual_every=ilc.refine_dual_every)
+                drive, source = state.refine_state.drive_v, "refined"
+            drive, sim, scale = make_safe(linear, drive, v_max)
+            if ilc.offset_mode == "least_squares":
+                offset = best_offset_n(ref, sim.force_n)
+            metrics = evaluate(ref + offset, sim.force_n, tolerance_n=tol, fs_hz=fs)
+            if source == "refined" and metrics["rmse_n"] > ann_rmse:
+                # The refinement never hands out something worse than the network's own drive.
+                drive, offset, source = ann_drive, ann_offset, "network"
+                sim = linear.simulate(drive)
+                metrics = evaluate(ref + offset, sim.force_n, tolerance_n=tol, fs_hz=fs)
+
+            # 4. Append the samples within the tolerance to the training buffer (Fig. 10, OPR).
+            within = np.abs(sim.force_n - ref - offset) < tol
+            n_appended = state.buffer.append(drive[within])
+
+            # 5. Assess the iteration by RMSE and keep the best drive (Fig. 11).
+            it_rmse = float(metrics["rmse_n"])
+            improved = it_rmse < state.best_rmse_n * (1.0 - ilc.min_improvement)
+            if it_rmse < state.best_rmse_n:
+                state.best_rmse_n, state.best_drive_v = it_rmse, drive.copy()
+                state.best_offset_n, state.best_iteration = float(offset), it
+            state.unimproved = 0 if improved else state.unimproved + 1
+
+            state.elapsed_s = time.perf_counter() - t_start
+            entry = {
+                "iteration": it,
+                "rmse_n": it_rmse,
+                "opr_pct": float(metrics["opr_pct"]),
+                "best_rmse_n": state.best_rmse_n,
+                "offset_n": float(offset),
+                "ann_rmse_n": float(ann_rmse),
+                "ann_offset_n": float(ann_offset),
+                "source": source,
+                "safety_scale": float(scale if source == "refined" else ann_scale),
+                "peak_displacement_m": float(np.max(np.abs(sim.displacement_m))),
+                "epochs": int(report.epochs),
+                "train_stop": report.stop_reason,
+                "train_loss": report.train_mse_v2,
+                "val_loss": report.val_mse_v2,
+                "test_loss": report.test_mse_v2,
+                "buffer_points": len(state.buffer),
+                "appended_points": n_appended,
+                "iteration_wall_s": time.perf_counter() - t_it,
+                "wall_s": state.elapsed_s,
+            }
+            state.history.append(entry)
+            if run_dir is not None:
+                checkpoint.save(Path(run_dir), state, config)
+            if logger is not None:
+                logger.log_iteration(it, rmse_n=it_rmse, opr_pct=entry["opr_pct"], best_rmse_n=state.best_rmse_n,
+                                     reference_n=ref + offset, simulated_n=sim.force_n, drive_v=drive,
+                                     displacement_m=sim.displacement_m, fs_hz=fs)
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(rmse=f"{it_rmse:.2f}", best=f"{state.best_rmse_n:.2f}", opr=f"{entry['opr_pct']:.1f}%")
+            if on_iteration is not None:
+                on_iteration(state)
+    finally:
+        if bar is not None:
+            bar.close()
+
+    return build_result(config, state, model, reference, spec)
+
+
+def build_result(config: Config, state: TrainerState, model: ShakerModel, reference: Any,
+                 spec: ObservationSpec) -> RunResult:
+    """The RunResult of the best drive (re-simulated and re-checked for safety)."""
+    from ilc_trainer.figures import convergence_slopes
+
+    if state.best_drive_v is None:
+        raise RuntimeError("no iteration ran: nothing to hand out")
+    drive, sim, scale = make_safe(model, state.best_drive_v, spec.v_max)
+    extra = {
+        "v_max": spec.v_max,
+        "stroke_m": model.params.stroke_m,
+        "n_iterations": state.iteration,
+        "stop_reason": state.stop_reason,
+        "n_inputs": spec.size,
+        "hidden": config.ilc.hidden,
+        "final_safety_scale": scale,
+    }
+    extra.update(convergence_slopes(state.history))
+    return RunResult(method="ilc", reference=reference, offset_n=state.best_offset_n, drive_v=drive,
+                     force_n=sim.force_n, displacement_m=sim.displacement_m, history=state.history,
+                     wall_s=state.elapsed_s, best_iteration=state.best_iteration, extra=extra)

@@ -1,0 +1,153 @@
+"""The shared config schema: the shipped configs, overrides, relative paths and clear errors."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from ilc_trainer.config import ConfigError, load_config
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = ROOT / "configs"
+
+#: Table 1 of the paper: experiment -> (kind, pace_hz, amplitude)
+TABLE1 = {
+    1: ("bouncing", 1.0, "low"), 2: ("bouncing", 1.0, "high"), 3: ("bouncing", 1.5, "low"),
+    4: ("bouncing", 1.5, "high"), 5: ("bouncing", 2.0, "low"), 6: ("bouncing", 2.0, "high"),
+    7: ("bouncing", 2.5, "low"), 8: ("bouncing", 2.5, "high"), 9: ("walking", 1.5, None),
+    10: ("walking", 1.75, None), 11: ("walking", 2.0, None), 12: ("walking", 2.25, None),
+    13: ("static_random", None, "low"), 14: ("static_random", None, "high"),
+    15: ("in_motion_random", None, "low"), 16: ("in_motion_random", None, "high"),
+}
+
+
+def _write(tmp_path: Path, text: str, name: str = "exp.yaml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+# -- the shipped configs -------------------------------------------------------------------------------
+@pytest.mark.parametrize("n", sorted(TABLE1))
+def test_experiment_configs_follow_table1(n: int) -> None:
+    cfg = load_config(CONFIGS / f"exp{n:02d}.yaml")
+    kind, pace, amplitude = TABLE1[n]
+    ref = cfg.reference
+    assert cfg.name == f"exp{n:02d}"
+    assert ref.synthetic == kind
+    assert ref.params.get("pace_hz") == pace
+    assert ref.params.get("amplitude") == amplitude
+    assert ref.params["duration_s"] == 20.0 and ref.fs_hz == 1000.0
+    assert cfg.ilc.v_max <= cfg.shaker_params().v_limit_v
+
+
+def test_experiments_have_their_own_seeds_and_references() -> None:
+    cfgs = [load_config(CONFIGS / f"exp{n:02d}.yaml") for n in sorted(TABLE1)]
+    assert len({c.seed for c in cfgs}) == 16
+    assert len({c.reference.seed for c in cfgs}) == 16
+    a, b = (c.build_reference().force_n for c in cfgs[12:14])  # exp13 and exp14: low vs high amplitude
+    assert np.std(b) > 2 * np.std(a)
+
+
+def test_paper_config_is_the_paper() -> None:
+    """Tables 2 and 4 (and Section 4.2's p = 5 offsets within +-10 N), with every extra switched off."""
+    cfg = load_config(CONFIGS / "paper.yaml")
+    ilc, train = cfg.ilc, cfg.ilc.train
+    assert (ilc.m, ilc.decimation, ilc.hidden, ilc.v_max, ilc.buffer_size) == (500, 1, 500, 3.7, 50000)
+    assert (ilc.p_offsets, ilc.offset_range_n, ilc.max_unimproved, cfg.tolerance_n) == (5, 10.0, 7, 10.0)
+    assert (train.train_ratio, train.val_ratio, train.test_ratio) == (0.70, 0.15, 0.15)
+    assert (train.epochs, train.time_limit_s, train.goal, train.min_step, train.max_fail, train.min_grad) == (
+        10000, 30000.0, 0.01, 1e-6, 500, 1e-100)
+    assert ilc.refine_steps == 0 and ilc.offset_mode == "random" and not ilc.keep_initial
+    assert ilc.min_improvement == 0.0 and ilc.time_budget_s is None
+
+
+def test_ci_config_is_small() -> None:
+    cfg = load_config(CONFIGS / "ci.yaml")
+    assert cfg.reference.params["duration_s"] <= 4.0
+    assert cfg.ilc.m // cfg.ilc.decimation * 3 <= 100 and cfg.ilc.threads == 1
+    assert cfg.output.rerun == "off"
+
+
+# -- overrides and paths -------------------------------------------------------------------------------
+def test_dotted_overrides_are_parsed_as_yaml() -> None:
+    cfg = load_config(CONFIGS / "ci.yaml", ["ilc.hidden=8", "ilc.train.goal=1e-3", "seed=11", "ilc.keep_initial=false"])
+    assert cfg.ilc.hidden == 8 and cfg.ilc.train.goal == 1e-3 and cfg.seed == 11 and cfg.ilc.keep_initial is False
+
+
+def test_reference_file_and_shaker_file_resolve_against_the_config_folder(tmp_path: Path) -> None:
+    sub = tmp_path / "exp"
+    sub.mkdir()
+    t = np.arange(0, 3, 0.01)
+    force = 700 + 50 * np.sin(2 * np.pi * 2 * t)
+    (sub / "walk.csv").write_text("t_s,force_n\n" + "\n".join(f"{a:.2f},{b:.4f}" for a, b in zip(t, force)))
+    (sub / "shaker.yaml").write_text(yaml.safe_dump({"k_a_n_per_v": 4000.0, "stroke_m": 0.07}))
+    path = _write(sub, "reference: {file: walk.csv, pad_samples: 100}\nshaker: shaker.yaml\n")
+    cfg = load_config(path)
+    ref = cfg.build_reference()
+    assert ref.force_n.size == 3000 + 200
+    assert ref.removed_offset_n == pytest.approx(700, abs=1)
+    assert cfg.shaker_params().stroke_m == 0.07 and cfg.shaker_params().k_a_n_per_v == 4000.0
+    assert cfg.to_dict()["reference"]["file"] == str(sub / "walk.csv")
+
+
+# -- errors ----------------------------------------------------------------------------------------------
+def test_misspelt_key_names_file_key_and_suggestion(tmp_path: Path) -> None:
+    path = _write(tmp_path, "reference: {synthetic: bouncing}\nilc: {hiden: 8}\n")
+    with pytest.raises(ConfigError) as exc:
+        load_config(path)
+    msg = str(exc.value)
+    assert str(path) in msg and "ilc.hiden" in msg and "did you mean 'ilc.hidden'" in msg
+
+
+def test_misspelt_nested_train_key(tmp_path: Path) -> None:
+    path = _write(tmp_path, "reference: {synthetic: bouncing}\nilc: {train: {epoch: 5}}\n")
+    with pytest.raises(ConfigError, match=r"ilc\.train\.epoch: unknown key \(did you mean 'ilc\.train\.epochs'"):
+        load_config(path)
+
+
+@pytest.mark.parametrize("assignment, key", [
+    ("ilc.hidden=many", "ilc.hidden"),
+    ("ilc.v_max=-1", "ilc.v_max"),
+    ("ilc.p_offsets=0", "ilc.p_offsets"),
+    ("ilc.offset_mode=best", "ilc.offset_mode"),
+    ("ilc.train.val_ratio=0.5", "ilc.train"),
+    ("ilc.refine_steps=-3", "ilc.refine_steps"),
+    ("tolerance_n=0", "tolerance_n"),
+    ("stroke_mode=bounce", "stroke_mode"),
+])
+def test_wrong_types_and_out_of_range_values_name_the_key(assignment: str, key: str) -> None:
+    with pytest.raises(ConfigError) as exc:
+        load_config(CONFIGS / "ci.yaml", [assignment])
+    assert key in str(exc.value) and "ci.yaml" in str(exc.value)
+
+
+def test_window_and_buffer_consistency_is_checked() -> None:
+    with pytest.raises(ConfigError, match="decimation .* must divide m"):
+        load_config(CONFIGS / "ci.yaml", ["ilc.decimation=7"])
+    with pytest.raises(ConfigError, match="keep_initial needs buffer_size"):
+        load_config(CONFIGS / "ci.yaml", ["ilc.init_points=9000"])
+
+
+def test_unknown_shaker_parameter_and_bad_reference_are_errors(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="stroke_mm.*did you mean 'stroke_m'"):
+        load_config(CONFIGS / "ci.yaml", ["shaker.stroke_mm=80"])
+    cfg = load_config(CONFIGS / "ci.yaml", ["reference.pace_hz=9"])
+    with pytest.raises(ConfigError, match="pace_hz"):
+        cfg.build_reference()
+    path = _write(tmp_path, "reference: {file: nowhere.txt}\n")
+    with pytest.raises(ConfigError, match="nowhere.txt.*does not exist"):
+        load_config(path).build_reference()
+
+
+def test_missing_and_malformed_config_files(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="config file not found"):
+        load_config(tmp_path / "absent.yaml")
+    path = _write(tmp_path, "reference: {synthetic: bouncing\nilc: [\n")
+    with pytest.raises(ConfigError, match=r"line \d+.*not valid YAML"):
+        load_config(path)
+    with pytest.raises(ConfigError, match="give exactly one of"):
+        load_config(_write(tmp_path, "reference: {synthetic: bouncing, file: a.txt}\n", "both.yaml"))

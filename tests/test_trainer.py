@@ -1,0 +1,317 @@
+"""The iterative-ANN trainer: its pieces against hand-checkable cases, and whole runs on configs/ci.yaml."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+from scipy import signal
+
+from ilc_trainer import algorithm, checkpoint, cli
+from ilc_trainer.algorithm import RefineState, make_safe, refine, rollout
+from ilc_trainer.buffer import VoltageBuffer, initial_voltages
+from ilc_trainer.config import ConfigError, TrainConfig, load_config
+from ilc_trainer.network import InverseMLP, train_rprop
+from shaker_env.metrics import evaluate
+from shaker_env.model import ShakerModel
+from shaker_env.observation import ObservationSpec
+from shaker_env.params import ShakerParams
+
+ROOT = Path(__file__).resolve().parents[1]
+CI = ROOT / "configs" / "ci.yaml"
+
+
+@pytest.fixture(autouse=True)
+def _one_thread() -> None:
+    torch.set_num_threads(1)
+
+
+def _band_noise(n: int, seed: int, band_hz: tuple[float, float] = (1.0, 10.0)) -> np.ndarray:
+    sos = signal.butter(2, band_hz, btype="band", fs=1000.0, output="sos")
+    return signal.sosfiltfilt(sos, np.random.default_rng(seed).standard_normal(n))
+
+
+# -- pieces ------------------------------------------------------------------------------------------
+def test_initial_voltages_span_the_range_with_ramps() -> None:
+    v = initial_voltages(3.7, 4000, np.random.default_rng(0), ramp_fraction=0.5, n_ramps=4)
+    assert v.size == 4000
+    assert v.min() == pytest.approx(-3.7) and v.max() == pytest.approx(3.7)
+    assert np.all(np.abs(v) <= 3.7)
+    ramp = v[:500]  # the first of four ramps of 500 samples rises from -v_max to +v_max
+    assert np.all(np.diff(ramp) > 0) and ramp[0] == pytest.approx(-3.7) and ramp[-1] == pytest.approx(3.7)
+    assert np.all(np.diff(v[500:1000]) < 0)
+
+
+def test_buffer_is_a_capped_fifo_and_keeps_the_initial_part_when_asked() -> None:
+    buf = VoltageBuffer(5, np.arange(3.0))
+    buf.append(np.array([10.0, 11.0, 12.0]))
+    np.testing.assert_array_equal(buf.voltages, [1.0, 2.0, 10.0, 11.0, 12.0])  # oldest dropped
+    kept = VoltageBuffer(5, np.arange(3.0), keep_initial=True)
+    kept.append(np.array([10.0, 11.0, 12.0]))
+    np.testing.assert_array_equal(kept.voltages, [0.0, 1.0, 2.0, 11.0, 12.0])
+    again = VoltageBuffer.restore(5, kept.fixed_v, kept.appended_v)
+    np.testing.assert_array_equal(again.voltages, kept.voltages)
+    with pytest.raises(ValueError, match="NaN"):
+        buf.append(np.array([np.nan]))
+
+
+def test_training_pairs_are_the_observations_of_the_simulated_buffer() -> None:
+    model = ShakerModel()
+    spec = ObservationSpec(m=40, decimation=4, v_max=5.0)
+    volts = 2.0 * _band_noise(600, 1)
+    x, y = VoltageBuffer(1000, volts).training_pairs(model, spec)
+    force = model.simulate(volts).force_n
+    assert x.shape == (600, spec.size) and x.dtype == np.float32
+    np.testing.assert_array_equal(y, volts)
+    i = 100  # future window: F[i], F[i+4], ...; past drive: V[i-37], ..., V[i-1]
+    np.testing.assert_allclose(x[i, :10], force[i:i + 40:4] / spec.force_scale_n, rtol=1e-6)
+    np.testing.assert_allclose(x[i, 10:20], volts[i - 37:i:4] / 5.0, rtol=1e-6)
+
+
+def test_rprop_fits_a_linear_map_and_stops_at_the_goal() -> None:
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal((2000, 6)).astype(np.float32)
+    y = 0.4 * x[:, 0] - 0.2 * x[:, 3]
+    torch.manual_seed(0)
+    net = InverseMLP(6, 8, v_max=1.0)
+    cfg = TrainConfig(epochs=2000, goal=1e-4, max_fail=2000)
+    report = train_rprop(net, x, y, cfg, rng)
+    assert report.stop_reason == "goal"
+    assert report.train_mse_v2 < 2e-4 and report.test_mse_v2 < 5e-4
+    assert report.epochs < 2000
+
+
+def test_rprop_stops_after_max_fail_validation_fails_and_keeps_the_best_weights() -> None:
+    rng = np.random.default_rng(1)
+    x = rng.standard_normal((60, 30)).astype(np.float32)
+    y = rng.standard_normal(60)  # pure noise: validation error soon rises while training error falls
+    torch.manual_seed(0)
+    net = InverseMLP(30, 64, v_max=1.0)
+    init = {k: v.clone() for k, v in net.state_dict().items()}
+    report = train_rprop(net, x, y, TrainConfig(epochs=3000, goal=0.0, max_fail=15), np.random.default_rng(2))
+    assert report.stop_reason == "max_fail"
+    assert report.epochs == report.best_epoch + 15
+    # the returned weights are those after best_epoch epochs: training exactly that long gives them too
+    again = InverseMLP(30, 64, v_max=1.0)
+    again.load_state_dict(init)
+    train_rprop(again, x, y, TrainConfig(epochs=report.best_epoch, goal=0.0, max_fail=10**6), np.random.default_rng(2))
+    for key, value in net.state_dict().items():
+        torch.testing.assert_close(again.state_dict()[key], value)
+
+
+def test_rollout_observations_are_the_env_layout() -> None:
+    model = ShakerModel()
+    spec = ObservationSpec(m=50, decimation=5, v_max=5.0)
+    torch.manual_seed(3)
+    net = InverseMLP(spec.size, 12, spec.v_max)
+    ref = np.pad(60.0 * _band_noise(700, 2), 50)
+    roll = rollout(net, spec, model, ref, np.array([0.0, 7.5]))
+    for k, off in enumerate(roll.offsets_n):
+        obs = spec.build(ref + off, roll.drive_v[k], roll.force_n[k], np.arange(ref.size))
+        np.testing.assert_allclose(net.voltage(obs), roll.drive_v[k], atol=2e-5)
+        np.testing.assert_allclose(model.simulate(roll.drive_v[k]).force_n, roll.force_n[k], rtol=1e-5, atol=1e-3)
+    assert not np.allclose(roll.drive_v[0], roll.drive_v[1])
+
+
+def test_rollout_matches_stepping_the_gymnasium_env() -> None:
+    env_mod = pytest.importorskip("shaker_env.env")
+    from shaker_env.references import Reference
+
+    model = ShakerModel()
+    spec = ObservationSpec(m=50, decimation=5, v_max=5.0)
+    torch.manual_seed(4)
+    net = InverseMLP(spec.size, 12, spec.v_max)
+    ref = np.pad(60.0 * _band_noise(500, 3), 50)
+    roll = rollout(net, spec, model, ref, np.array([4.0]))
+    env = env_mod.ShakerForceEnv(Reference(ref, 1000.0, 50), model=model, m=50, decimation=5, v_max=5.0, offset_n=4.0)
+    obs, _ = env.reset(seed=0)
+    drive = []
+    done = False
+    while not done:
+        action = net.voltage(obs[None])[0] / spec.v_max
+        obs, _, terminated, truncated, info = env.step(np.array([action], dtype=np.float32))
+        drive.append(info["voltage_v"])
+        done = terminated or truncated
+    np.testing.assert_allclose(drive, roll.drive_v[0], atol=1e-4)
+
+
+def test_make_safe_scales_a_drive_that_would_leave_the_stroke() -> None:
+    model = ShakerModel(ShakerParams(stroke_m=0.01))
+    drive = np.concatenate([np.linspace(0, 5, 1000), np.full(2000, 5.0)])  # ~4.7 cm static displacement
+    assert np.max(np.abs(model.simulate(drive).displacement_m)) > 0.01
+    safe, sim, scale = make_safe(model, drive, v_max=5.0)
+    assert 0 < scale < 1
+    np.testing.assert_allclose(safe, scale * drive)
+    assert np.max(np.abs(sim.displacement_m)) <= 0.01
+    within = np.full(100, 0.1)
+    same, _, one = make_safe(model, within, v_max=5.0)
+    assert one == 1.0 and np.array_equal(same, within)
+    clipped, _, _ = make_safe(ShakerModel(), np.array([7.0, -9.0, 1.0]), v_max=3.7)
+    np.testing.assert_array_equal(clipped, [3.7, -3.7, 1.0])
+
+
+def test_refine_recovers_the_drive_of_a_reachable_reference() -> None:
+    model = ShakerModel()
+    v_true = np.pad(2.0 * _band_noise(2000, 5) / np.max(np.abs(_band_noise(2000, 5))), 300)
+    ref = model.simulate(v_true).force_n + 3.0  # reachable up to the offset b = -3 N
+    rms = np.sqrt(np.mean(ref**2))
+    state, offset = refine(model, ref, RefineState.start(np.zeros(ref.size)), offset_n=0.0, fit_offset=True,
+                           v_max=5.0, steps=600)
+    err = model.simulate(state.drive_v).force_n - ref - offset
+    assert np.sqrt(np.mean(err**2)) < 1e-3 * rms
+    assert offset == pytest.approx(-3.0, abs=0.05)
+    # continuing from the saved state keeps improving (momentum carried over)
+    more, offset2 = refine(model, ref, state, offset_n=offset, fit_offset=True, v_max=5.0, steps=300)
+    err2 = model.simulate(more.drive_v).force_n - ref - offset2
+    assert np.sqrt(np.mean(err2**2)) < np.sqrt(np.mean(err**2))
+
+
+def test_refine_meets_the_stroke_limit_exactly_where_it_binds() -> None:
+    """A 650 N sine at the suspension resonance needs ~9 cm at 4.3 V: the stroke, not the voltage, binds."""
+    model = ShakerModel()
+    t = np.arange(5000) / 1000.0
+    ref = np.pad(650.0 * np.sin(2 * np.pi * 2.4 * t) * np.sin(np.pi * t / 5.0) ** 2, 500)
+    state = RefineState.start(np.zeros(ref.size))
+    for _ in range(4):
+        state, _ = refine(model, ref, state, offset_n=0.0, fit_offset=True, v_max=5.0, steps=300)
+    assert np.max(np.abs(state.drive_v)) <= 5.0
+    raw_peak = np.max(np.abs(model.simulate(state.drive_v).displacement_m))
+    assert 0.95 * 0.08 < raw_peak < 1.005 * 0.08  # the multipliers hold the limit (a plain penalty overshoots ~10 %)
+    _, sim, scale = make_safe(model, state.drive_v, 5.0)
+    assert scale > 0.99 and np.max(np.abs(sim.displacement_m)) <= 0.08
+    optimal = pytest.importorskip("baselines.optimal")
+    best = optimal.solve_optimal(model, ref, v_max_v=5.0)
+    rmse = np.sqrt(np.mean((sim.force_n - ref - algorithm.best_offset_n(ref, sim.force_n)) ** 2))
+    assert rmse < 1.1 * best.rmse_n
+
+
+# -- whole runs on ci.yaml ---------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def ci_run(tmp_path_factory: pytest.TempPathFactory) -> tuple:
+    """One CLI run of configs/ci.yaml (the uninterrupted reference for the resume test)."""
+    out = tmp_path_factory.mktemp("ci")
+    assert cli.main(["--config", str(CI), "--out", str(out), "--rerun", "off", "--no-progress"]) == 0
+    return out, json.loads((out / "metrics.json").read_text())
+
+
+def _csv(path: Path) -> np.ndarray:
+    return np.genfromtxt(path, delimiter=",", names=True)
+
+
+def test_run_converges_well_below_the_reference(ci_run: tuple) -> None:
+    _, doc = ci_run
+    hist = doc["history"]
+    assert len(hist) >= 2
+    assert doc["rmse_n"] < hist[0]["rmse_n"]
+    assert doc["rmse_n"] == pytest.approx(min(h["rmse_n"] for h in hist), rel=1e-9)
+    assert doc["rmse_n"] < 0.25 * doc["reference_rms_n"]
+    assert doc["best_iteration"] == min(hist, key=lambda h: h["rmse_n"])["iteration"]
+
+
+def test_handed_out_drive_respects_the_voltage_and_the_stroke(ci_run: tuple) -> None:
+    out, doc = ci_run
+    cfg = load_config(CI)
+    drive = _csv(out / "drive.csv")
+    sim = cfg.build_model().simulate(drive["voltage_v"])
+    assert np.max(np.abs(drive["voltage_v"])) <= cfg.ilc.v_max + 1e-9
+    assert np.max(np.abs(sim.displacement_m)) <= cfg.shaker_params().stroke_m
+    assert doc["peak_displacement_m"] == pytest.approx(np.max(np.abs(sim.displacement_m)), rel=1e-6)
+    np.testing.assert_allclose(np.diff(drive["t_s"]), 1e-3, rtol=1e-6)
+
+
+def test_metrics_json_matches_the_csv_files(ci_run: tuple) -> None:
+    out, doc = ci_run
+    cfg = load_config(CI)
+    force = _csv(out / "force.csv")
+    drive = _csv(out / "drive.csv")
+    m = evaluate(force["reference_n"], force["simulated_n"], tolerance_n=cfg.tolerance_n)
+    for key in ("rmse_n", "opr_pct", "r", "e", "c"):
+        assert doc[key] == pytest.approx(m[key], rel=1e-6, abs=1e-9), key
+    # the compared reference is the prepared reference plus the chosen offset
+    np.testing.assert_allclose(force["reference_n"], cfg.build_reference().force_n + doc["offset_n"], atol=1e-6)
+    np.testing.assert_allclose(cfg.build_model().simulate(drive["voltage_v"]).force_n, force["simulated_n"],
+                               rtol=1e-6, atol=1e-5)
+    for key in ("peak_voltage_v", "best_iteration", "wall_s", "rmse_slope_n_per_it", "opr_slope_pct_per_it"):
+        assert key in doc
+    for row in doc["history"]:
+        for key in ("iteration", "rmse_n", "opr_pct", "offset_n", "epochs", "train_loss", "val_loss", "wall_s"):
+            assert key in row
+    for name in ("config.yaml", "time_domain.png", "convergence.png", "spectrum.png", "displacement.png", "report.md"):
+        assert (out / name).is_file(), name
+    assert yaml.safe_load((out / "config.yaml").read_text())["ilc"]["hidden"] == cfg.ilc.hidden
+
+
+def test_checkpoint_is_plain_data(ci_run: tuple) -> None:
+    out, _ = ci_run
+    state = json.loads((out / "checkpoint" / "state.json").read_text())
+    blob = torch.load(out / "checkpoint" / state["network_file"], weights_only=True)
+    assert set(blob) == {"model", "torch_rng"}
+    with np.load(out / "checkpoint" / state["arrays_file"], allow_pickle=False) as arrays:
+        assert arrays["best_drive_v"].size == load_config(CI).build_reference().force_n.size
+    other = load_config(CI, ["ilc.hidden=17"])
+    with pytest.raises(ValueError, match="ilc.hidden"):
+        checkpoint.load(out, algorithm.initial_state(other), other)
+
+
+def test_resume_reaches_the_same_result_as_an_uninterrupted_run(ci_run: tuple, tmp_path: Path,
+                                                                 monkeypatch: pytest.MonkeyPatch) -> None:
+    out, doc = ci_run
+    save = checkpoint.save
+
+    def save_then_interrupt(run_dir, state, config):
+        path = save(run_dir, state, config)
+        if state.iteration == 2:
+            raise KeyboardInterrupt
+        return path
+
+    monkeypatch.setattr(checkpoint, "save", save_then_interrupt)
+    args = ["--config", str(CI), "--out", str(tmp_path), "--rerun", "off", "--no-progress"]
+    assert cli.main(args) == 130
+    assert not (tmp_path / "metrics.json").exists()
+    monkeypatch.setattr(checkpoint, "save", save)
+    assert cli.main(["--resume", str(tmp_path), "--no-progress"]) == 0
+    resumed = json.loads((tmp_path / "metrics.json").read_text())
+    assert (tmp_path / "drive.csv").read_text() == (out / "drive.csv").read_text()
+    for key in ("rmse_n", "opr_pct", "offset_n", "best_iteration"):
+        assert resumed[key] == doc[key]
+    assert [h["rmse_n"] for h in resumed["history"]] == [h["rmse_n"] for h in doc["history"]]
+
+
+def test_resume_without_a_checkpoint_and_a_different_config_are_errors(ci_run: tuple, tmp_path: Path,
+                                                                       capsys: pytest.CaptureFixture) -> None:
+    out, _ = ci_run
+    assert cli.main(["--resume", str(tmp_path)]) == 2
+    assert "no checkpoint" in capsys.readouterr().err
+    assert cli.main(["--resume", str(out), "--set", "seed=99", "--no-progress"]) == 2
+    assert "seed" in capsys.readouterr().err
+
+
+def test_missing_reference_file_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    cfg = tmp_path / "walk.yaml"
+    cfg.write_text("name: walk\nreference: {file: recordings/walk.txt}\n")
+    assert cli.main(["--config", str(cfg), "--out", str(tmp_path / "run"), "--rerun", "off"]) == 2
+    err = capsys.readouterr().err
+    assert "walk.txt" in err and "does not exist" in err and str(cfg) in err
+    assert not (tmp_path / "run" / "metrics.json").exists()
+
+
+def test_bad_config_and_voltage_above_the_amplifier_are_clear_errors(tmp_path: Path,
+                                                                     capsys: pytest.CaptureFixture) -> None:
+    assert cli.main(["--config", str(CI), "--set", "ilc.hiden=3", "--rerun", "off"]) == 2
+    err = capsys.readouterr().err
+    assert "ilc.hiden" in err and "ilc.hidden" in err and "ci.yaml" in err
+    with pytest.raises(ConfigError, match="v_limit_v"):
+        algorithm.run(load_config(CI, ["ilc.v_max=6"]))
+
+
+def test_view_subcommand_is_dispatched(monkeypatch: pytest.MonkeyPatch) -> None:
+    import ilc_trainer.view
+
+    seen = []
+    monkeypatch.setattr(ilc_trainer.view, "main", lambda argv: seen.append(list(argv)) or 7)
+    assert cli.main(["view", "runs/exp13", "--web"]) == 7
+    assert seen == [["runs/exp13", "--web"]]
