@@ -49,22 +49,6 @@ def usable_stroke_m(model: ShakerModel, stroke_m: float | None = None) -> float:
     return float(stroke * (1.0 - STROKE_MARGIN))
 
 
-def linear_twin(model: ShakerModel) -> ShakerModel:
-    """``model`` itself when it is linear, else the same plant with ``stroke_mode="ignore"``.
-
-    Inside the stroke the end-stop model is exactly linear, so feasibility checks and iterations on
-    drives that never leave the stroke can use the fast whole-signal filter path.
-    """
-    if model.stroke_mode != "endstop":
-        return model
-    return ShakerModel(model.params, fs_hz=model.fs_hz, stroke_mode="ignore")
-
-
-def best_offset_n(reference_n: np.ndarray, force_n: np.ndarray) -> float:
-    """The least-squares reference offset for a given force: ``mean(force - reference)``, N."""
-    return float(np.mean(np.asarray(force_n) - np.asarray(reference_n)))
-
-
 def history_entry(iteration: int, reference_n: np.ndarray, offset_n: float, force_n: np.ndarray,
                   wall_s: float, tolerance_n: float, fs_hz: float, **extra: Any) -> dict[str, Any]:
     """One history row like the trainer's: iteration, rmse_n, opr_pct, offset_n, wall_s (+ extras)."""

@@ -33,10 +33,8 @@ import scipy.sparse as sp
 
 from baselines.common import (
     STROKE_MARGIN,
-    best_offset_n,
     check_reference,
     history_entry,
-    linear_twin,
     log_row,
     rerun_logger,
     usable_stroke_m,
@@ -44,6 +42,7 @@ from baselines.common import (
 )
 from ilc_trainer.config import Config
 from ilc_trainer.outputs import RunResult
+from shaker_env.metrics import best_offset_n
 from shaker_env.model import ShakerModel
 
 #: typical magnitudes of the states [x (m), v (m/s), a (m/s^2)] the QP is scaled by
@@ -214,7 +213,7 @@ def _fit_stroke(drive_v: np.ndarray, model: ShakerModel, stroke_m: float) -> tup
     simulation, which has the last word.
     """
     drive, scale = drive_v.copy(), 1.0
-    for plant in (linear_twin(model), model):
+    for plant in (model.linear_twin(), model):
         for _ in range(4):
             sim = plant.simulate(drive)
             peak = float(np.max(np.abs(sim.displacement_m)))

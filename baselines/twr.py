@@ -37,10 +37,8 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from baselines.common import (
-    best_offset_n,
     check_reference,
     history_entry,
-    linear_twin,
     log_row,
     rerun_logger,
     usable_stroke_m,
@@ -48,6 +46,7 @@ from baselines.common import (
 )
 from ilc_trainer.config import Config
 from ilc_trainer.outputs import RunResult
+from shaker_env.metrics import best_offset_n
 from shaker_env.model import ShakerModel, SimResult
 from shaker_env.params import ShakerParams
 
@@ -176,7 +175,7 @@ def twr_solve(
     stroke = usable_stroke_m(model)  # a hair inside the stroke (see baselines.common)
     inv = inverse_model if inverse_model is not None else model
     h = regularised_inverse(inv, ref.size, regularisation, f_min_hz, f_max_hz)
-    plant = linear_twin(model)  # every iterate stays inside the stroke, where the plant is linear
+    plant = model.linear_twin()  # every iterate stays inside the stroke, where the plant is linear
     fs = model.fs_hz
     t0 = time.perf_counter()
 

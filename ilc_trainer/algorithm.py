@@ -42,7 +42,7 @@ from ilc_trainer.buffer import VoltageBuffer, initial_voltages
 from ilc_trainer.config import Config, ConfigError
 from ilc_trainer.network import InverseMLP, train_rprop
 from ilc_trainer.outputs import RunResult
-from shaker_env.metrics import evaluate, rmse
+from shaker_env.metrics import best_offset_n, evaluate, rmse
 from shaker_env.model import ShakerModel
 from shaker_env.observation import ObservationSpec
 
@@ -122,11 +122,6 @@ def make_safe(model: ShakerModel, drive_v: np.ndarray, v_max: float) -> tuple[np
         drive, scale = drive * factor, scale * factor
         sim = model.simulate(drive)
     raise RuntimeError("make_safe: could not bring the drive within the stroke")
-
-
-def best_offset_n(reference_n: np.ndarray, force_n: np.ndarray) -> float:
-    """The least-squares reference offset for a given force: ``mean(F - F_ref)``."""
-    return float(np.mean(np.asarray(force_n) - np.asarray(reference_n)))
 
 
 def _lipschitz(b: np.ndarray, a: np.ndarray) -> float:
@@ -291,7 +286,7 @@ def run(
     model = config.build_model()  # the plant the network drives
     # Inside the stroke the end-stop plant is exactly linear; the refinement and the safety check keep
     # drives inside it, so they use the linear twin and its whole-signal filters.
-    linear = model if model.stroke_mode != "endstop" else ShakerModel(model.params, model.fs_hz, "ignore")
+    linear = model.linear_twin()
     spec = observation_spec(config)
     v_max = spec.v_max
     tol = config.tolerance_n

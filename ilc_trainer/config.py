@@ -51,7 +51,7 @@ class ReferenceConfig(BaseModel):
     pad_samples: int = Field(500, ge=0)
 
     @model_validator(mode="after")
-    def _one_source(self) -> "ReferenceConfig":
+    def _one_source(self) -> ReferenceConfig:
         if (self.synthetic is None) == (self.file is None):
             raise ValueError("give exactly one of 'synthetic: <kind>' or 'file: <path>'")
         if self.file is not None and self.model_extra:
@@ -80,7 +80,7 @@ class TrainConfig(_Section):
     test_ratio: float = Field(0.15, ge=0, lt=1)
 
     @model_validator(mode="after")
-    def _ratios(self) -> "TrainConfig":
+    def _ratios(self) -> TrainConfig:
         total = self.train_ratio + self.val_ratio + self.test_ratio
         if abs(total - 1.0) > 1e-6:
             raise ValueError(f"train_ratio + val_ratio + test_ratio must be 1, got {total:g}")
@@ -117,7 +117,7 @@ class ILCConfig(_Section):
     time_budget_s: float | None = Field(None, gt=0, description="stop starting iterations after this wall time, s")
 
     @model_validator(mode="after")
-    def _windows(self) -> "ILCConfig":
+    def _windows(self) -> ILCConfig:
         if self.m % self.decimation:
             raise ValueError(f"decimation ({self.decimation}) must divide m ({self.m})")
         if self.keep_initial and self.init_points >= self.buffer_size:
@@ -140,7 +140,7 @@ class TWRConfig(_Section):
     compare_to_optimal: bool = Field(True, description="also solve the optimum and report the RMSE ratio")
 
     @model_validator(mode="after")
-    def _band(self) -> "TWRConfig":
+    def _band(self) -> TWRConfig:
         if self.f_min_hz >= self.f_max_hz:
             raise ValueError(f"f_min_hz ({self.f_min_hz:g}) must be below f_max_hz ({self.f_max_hz:g})")
         return self

@@ -24,8 +24,17 @@ from shaker_env.references import (
 )
 
 __all__ = [
-    "ShakerParams", "ShakerModel", "SimResult", "Recording", "Reference", "ReferenceFileError",
-    "load", "prepare", "synthetic", "SYNTHETIC_KINDS", "evaluate",
+    "SYNTHETIC_KINDS",
+    "Recording",
+    "Reference",
+    "ReferenceFileError",
+    "ShakerModel",
+    "ShakerParams",
+    "SimResult",
+    "evaluate",
+    "load",
+    "prepare",
+    "synthetic",
 ]
 
 ENV_ID = "ShakerForce-v0"

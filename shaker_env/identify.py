@@ -232,7 +232,7 @@ def read_test(path: str | Path, moving_mass_kg: float = ShakerParams.moving_mass
     header: list[str] | None = None
     header_line = 0
     with path.open(newline="", encoding="utf-8-sig") as fh:
-        for header_line, line in enumerate(fh, start=1):
+        for header_line, line in enumerate(fh, start=1):  # noqa: B007 (the line number is used after the loop)
             if line.split("#", 1)[0].strip():
                 header = [c.strip() for c in next(csv.reader([line]))]
                 break

@@ -8,7 +8,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from scipy import signal
 
 #: Acceptance bands of Section 5.1.1: (metric, comparison, limit).
 ACCEPTANCE = {"r": ("<=", 0.2), "e": ("<=", 0.35), "c": (">=", 0.8)}
@@ -30,6 +29,11 @@ def rmse(reference_n: np.ndarray, simulated_n: np.ndarray) -> float:
     """Root-mean-square error of Eq. (2), N."""
     ref, sim = _pair(reference_n, simulated_n)
     return float(np.sqrt(np.mean((ref - sim) ** 2)))
+
+
+def best_offset_n(reference_n: np.ndarray, force_n: np.ndarray) -> float:
+    """The reference offset b minimising ``sum (F_ref + b - F)^2`` for a given force: ``mean(F - F_ref)``, N."""
+    return float(np.mean(np.asarray(force_n, dtype=float) - np.asarray(reference_n, dtype=float)))
 
 
 def magnitude_spectra(reference_n: np.ndarray, simulated_n: np.ndarray, fs_hz: float = 1000.0) -> dict[str, np.ndarray]:

@@ -114,6 +114,16 @@ class ShakerModel:
         self.bd: np.ndarray = np.ascontiguousarray(bd)
         self._tf_cache: dict[str, tuple[np.ndarray, np.ndarray]] = {}
 
+    def linear_twin(self) -> ShakerModel:
+        """This model when it is linear, else the same plant with ``stroke_mode="ignore"``.
+
+        Inside the stroke the end-stop plant is exactly linear, so checks and iterations on drives that
+        stay inside it can use the fast whole-signal filter path.
+        """
+        if self.stroke_mode != "endstop":
+            return self
+        return ShakerModel(self.params, fs_hz=self.fs_hz, stroke_mode="ignore")
+
     # -- linear building blocks ----------------------------------------------------------------
     def _output_row(self, output: str) -> np.ndarray:
         rows = {"displacement": [1.0, 0.0, 0.0], "velocity": [0.0, 1.0, 0.0],

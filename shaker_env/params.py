@@ -70,7 +70,7 @@ class ShakerParams:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any], source: str = "ShakerParams") -> "ShakerParams":
+    def from_dict(cls, data: dict[str, Any], source: str = "ShakerParams") -> ShakerParams:
         """Build from a mapping; unknown keys raise ``ValueError`` naming ``source`` and the key."""
         if not isinstance(data, dict):
             raise ValueError(f"{source}: expected a mapping of ShakerParams fields, got {type(data).__name__}")
@@ -90,7 +90,7 @@ class ShakerParams:
             raise ValueError(f"{source}: {exc}") from None
 
     @classmethod
-    def from_yaml(cls, path: str | Path) -> "ShakerParams":
+    def from_yaml(cls, path: str | Path) -> ShakerParams:
         """Read a YAML file of ``ShakerParams`` fields (missing fields keep their defaults)."""
         path = Path(path)
         try:
