@@ -385,26 +385,19 @@ def run(config: Config) -> RunResult:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m baselines.optimal --config ...``: solve, write the run directory, print one line."""
-    from ilc_trainer.cli_common import add_common_args, config_from_args, run_cli
-    from ilc_trainer.outputs import write_run
+    from ilc_trainer.cli_common import add_common_args, run_method_cli
 
     parser = argparse.ArgumentParser(prog="python -m baselines.optimal", description=__doc__.splitlines()[0])
     add_common_args(parser)
-    args = parser.parse_args(argv)
 
-    def _main() -> int:
-        config = config_from_args(args)
-        result = run(config)
-        run_dir = config.run_dir("optimal")
-        doc = write_run(result, config, run_dir, figures=config.output.figures)
+    def summary(result: RunResult, doc: dict[str, Any], run_dir: Any) -> str:
         cert = result.extra["certificate"]
-        print(f"optimal: RMSE {doc['rmse_n']:.3f} N (ratio 1.000), OPR {doc['opr_pct']:.1f} %, "
-              f"offset {result.offset_n:+.2f} N | {cert['status']} in {cert['iterations']} it, "
-              f"gap {cert['duality_gap_rel']:.1e}, res p/d {cert['primal_residual']:.1e}/{cert['dual_residual']:.1e}, "
-              f"solve {result.extra['solve_s']:.2f} s -> {run_dir}")
-        return 0
+        return (f"optimal: RMSE {doc['rmse_n']:.3f} N (ratio 1.000), OPR {doc['opr_pct']:.1f} %, "
+                f"offset {result.offset_n:+.2f} N | {cert['status']} in {cert['iterations']} it, "
+                f"gap {cert['duality_gap_rel']:.1e}, res p/d {cert['primal_residual']:.1e}/{cert['dual_residual']:.1e}, "
+                f"solve {result.extra['solve_s']:.2f} s -> {run_dir}")
 
-    return run_cli(_main)
+    return run_method_cli(parser.parse_args(argv), "optimal", lambda config, _dir: run(config), summary)
 
 
 if __name__ == "__main__":

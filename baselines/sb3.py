@@ -76,6 +76,7 @@ import gymnasium as gym
 import numpy as np
 
 from ilc_trainer.config import Config, ConfigError
+from ilc_trainer.outputs import RunResult
 from shaker_env.io import atomic_write_bytes
 from shaker_env.references import Reference
 
@@ -328,7 +329,6 @@ def run(config: Config, algo: str | None = None, run_dir: str | Path | None = No
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.monitor import Monitor
 
-    from ilc_trainer.outputs import RunResult
     from shaker_env.metrics import evaluate
 
     t0 = time.perf_counter()
@@ -464,8 +464,7 @@ def _float_or_nan(value: Any) -> float:
 # -- CLI -----------------------------------------------------------------------------------------
 def main(argv: list[str] | None = None) -> int:
     """``python -m baselines.sb3 --algo sac --config ... --timesteps N``: train, evaluate, write the run."""
-    from ilc_trainer.cli_common import add_common_args, config_from_args, run_cli
-    from ilc_trainer.outputs import write_run
+    from ilc_trainer.cli_common import add_common_args, run_method_cli
 
     parser = argparse.ArgumentParser(prog="python -m baselines.sb3", description=__doc__.splitlines()[0])
     parser.add_argument("--algo", choices=ALGOS, default=None, help="agent (default: the config's sb3.algo)")
@@ -477,20 +476,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.timesteps is not None:
         args.overrides.append(f"sb3.timesteps={args.timesteps}")
 
-    def _main() -> int:
-        config = config_from_args(args)
-        algo = config.sb3.algo
-        run_dir = config.run_dir(algo)
-        result = run(config, algo=algo, run_dir=run_dir)
-        doc = write_run(result, config, run_dir, figures=config.output.figures)
+    def summary(result: RunResult, doc: dict[str, Any], run_dir: Any) -> str:
         ex = result.extra
         stroke = (f"stroke violated at {ex['first_violation_s']:.2f} s, drive scaled x{ex['drive_scale']:.3f}"
                   if ex["stroke_violated"] else "within stroke")
-        print(f"{algo}: RMSE {doc['rmse_n']:.3f} N, OPR {doc['opr_pct']:.1f} %, {stroke} | "
-              f"{ex['timesteps_done']} steps in {ex['train_wall_s']:.1f} s -> {run_dir}")
-        return 0
+        return (f"{ex['algo']}: RMSE {doc['rmse_n']:.3f} N, OPR {doc['opr_pct']:.1f} %, {stroke} | "
+                f"{ex['timesteps_done']} steps in {ex['train_wall_s']:.1f} s -> {run_dir}")
 
-    return run_cli(_main)
+    return run_method_cli(args, lambda config: config.sb3.algo,
+                          lambda config, run_dir: run(config, algo=config.sb3.algo, run_dir=run_dir), summary)
 
 
 if __name__ == "__main__":

@@ -280,26 +280,19 @@ def run(config: Config, progress: bool = False) -> RunResult:
 
 def main(argv: list[str] | None = None) -> int:
     """``python -m baselines.twr --config ...``: iterate, write the run directory, print one line."""
-    from ilc_trainer.cli_common import add_common_args, config_from_args, run_cli
-    from ilc_trainer.outputs import write_run
+    from ilc_trainer.cli_common import add_common_args, run_method_cli
 
     parser = argparse.ArgumentParser(prog="python -m baselines.twr", description=__doc__.splitlines()[0])
     add_common_args(parser)
-    args = parser.parse_args(argv)
 
-    def _main() -> int:
-        config = config_from_args(args)
-        result = run(config, progress=True)
-        run_dir = config.run_dir("twr")
-        doc = write_run(result, config, run_dir, figures=config.output.figures)
+    def summary(result: RunResult, doc: dict[str, Any], run_dir: Any) -> str:
         ratio = result.extra.get("rmse_ratio_to_optimal")
         ratio_s = f"{ratio:.3f} x optimum" if ratio is not None else "optimum not solved"
-        print(f"twr: RMSE {doc['rmse_n']:.3f} N ({ratio_s}), OPR {doc['opr_pct']:.1f} %, "
-              f"best iteration {result.best_iteration}/{result.extra['iterations_run']}, "
-              f"model error {result.extra['model_error_pct']:g} %, {result.wall_s:.1f} s -> {run_dir}")
-        return 0
+        return (f"twr: RMSE {doc['rmse_n']:.3f} N ({ratio_s}), OPR {doc['opr_pct']:.1f} %, "
+                f"best iteration {result.best_iteration}/{result.extra['iterations_run']}, "
+                f"model error {result.extra['model_error_pct']:g} %, {result.wall_s:.1f} s -> {run_dir}")
 
-    return run_cli(_main)
+    return run_method_cli(parser.parse_args(argv), "twr", lambda config, _dir: run(config, progress=True), summary)
 
 
 if __name__ == "__main__":

@@ -6,8 +6,12 @@ import argparse
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 from ilc_trainer.config import Config, ConfigError, load_config
+
+if TYPE_CHECKING:
+    from ilc_trainer.outputs import RunResult
 
 
 def add_common_args(parser: argparse.ArgumentParser, config_required: bool = True) -> None:
@@ -46,3 +50,31 @@ def run_cli(main: Callable[[], int]) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+
+
+def run_method_cli(
+    args: argparse.Namespace,
+    method: str | Callable[[Config], str],
+    run: Callable[[Config, Path], RunResult],
+    summary: Callable[[RunResult, dict[str, Any], Path], str],
+) -> int:
+    """A baseline's whole CLI after parsing: config, run, write the run directory, print one line.
+
+    Args:
+        args: parsed arguments with the options of :func:`add_common_args`.
+        method: the method's name, or a function of the config giving it (names the run directory).
+        run: ``run(config, run_dir) -> RunResult``.
+        summary: the line to print from the result, its metrics document and the run directory.
+    """
+    from ilc_trainer.outputs import write_run
+
+    def _main() -> int:
+        config = config_from_args(args)
+        name = method(config) if callable(method) else method
+        run_dir = config.run_dir(name)
+        result = run(config, run_dir)
+        doc = write_run(result, config, run_dir, figures=config.output.figures)
+        print(summary(result, doc, run_dir))
+        return 0
+
+    return run_cli(_main)
