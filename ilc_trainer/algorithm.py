@@ -229,8 +229,10 @@ class TrainerState:
 
 
 def effective_v_max(config: Config) -> float:
-    """``ilc.v_max``, checked against the amplifier limit of the shaker."""
+    """``ilc.v_max`` (default: the shaker's amplifier limit), checked against that limit."""
     v_limit = config.shaker_params().v_limit_v
+    if config.ilc.v_max is None:
+        return float(v_limit)
     if config.ilc.v_max > v_limit + 1e-12:
         raise ConfigError(f"{config.source}: ilc.v_max: {config.ilc.v_max:g} V exceeds the shaker's "
                           f"v_limit_v ({v_limit:g} V)")

@@ -65,13 +65,17 @@ class ReferenceConfig(BaseModel):
 
 
 class TrainConfig(_Section):
-    """``ilc.train:``: the network's training stop criteria (Table 2)."""
+    """``ilc.train:``: the network's training stop criteria.
 
-    epochs: int = Field(10000, ge=1)
+    Defaults are the fast ones (the network is warm-started every iteration); Table 2's values are in
+    ``configs/paper.yaml``: epochs 10000, goal 0.01, max_fail 500.
+    """
+
+    epochs: int = Field(150, ge=1, description="epoch limit per iteration (Table 2: 10000)")
     time_limit_s: float = Field(30000.0, gt=0)
-    goal: float = Field(0.01, ge=0)
+    goal: float = Field(1e-4, ge=0, description="MSE goal in V^2 (Table 2: 0.01)")
     min_step: float = Field(1e-6, ge=0)
-    max_fail: int = Field(500, ge=1)
+    max_fail: int = Field(20, ge=1, description="validation fails before stopping (Table 2: 500)")
     min_grad: float = Field(1e-100, ge=0)
     step_init: float = Field(0.07, gt=0, description="Rprop's initial step (Matlab trainrp delta0)")
     step_max: float = Field(50.0, gt=0, description="Rprop's largest step (Matlab trainrp deltamax)")
@@ -88,17 +92,22 @@ class TrainConfig(_Section):
 
 
 class ILCConfig(_Section):
-    """``ilc:``: the iterative-ANN algorithm (Tables 2-4)."""
+    """``ilc:``: the iterative-ANN algorithm.
+
+    Defaults are the best measured settings (``configs/exp13.yaml``); ``configs/paper.yaml`` holds the
+    paper's Tables 2-4 exactly (m 500 at stride 1, hidden 500, 3.7 V, k 50 000, 7 unimproved, no extras).
+    """
 
     m: int = Field(500, ge=1, description="samples per input window (future ref, past V, past F)")
-    hidden: int = Field(500, ge=1, description="log-sigmoid hidden units")
-    v_max: float = Field(3.7, gt=0, description="network output bound and drive limit, V")
-    buffer_size: int = Field(50000, ge=10, description="voltage training buffer cap k")
+    hidden: int = Field(32, ge=1, description="log-sigmoid hidden units (paper: 500)")
+    v_max: float | None = Field(None, gt=0, description="network output bound and drive limit, V "
+                                "(default: the shaker's v_limit_v; paper: 3.7)")
+    buffer_size: int = Field(30000, ge=10, description="voltage training buffer cap k (paper: 50000)")
     p_offsets: int = Field(5, ge=1, description="reference offsets tried per iteration")
     offset_range_n: float = Field(10.0, ge=0, description="offsets drawn within +- this of the best, N")
-    max_unimproved: int = Field(7, ge=1, description="stop after this many iterations without improvement")
-    max_iterations: int = Field(50, ge=1, description="hard cap on iterations")
-    decimation: int = Field(1, ge=1, description="input window stride (1 = the paper's full windows)")
+    max_unimproved: int = Field(3, ge=1, description="stop after this many iterations without improvement (paper: 7)")
+    max_iterations: int = Field(12, ge=1, description="hard cap on iterations")
+    decimation: int = Field(10, ge=1, description="input window stride (1 = the paper's full windows)")
     threads: int = Field(2, ge=1, description="torch.set_num_threads")
     train: TrainConfig = TrainConfig()
     # -- initial buffer (Fig. 7) -------------------------------------------------------------------
@@ -113,7 +122,7 @@ class ILCConfig(_Section):
     refine_stroke_margin: float = Field(0.005, ge=0, lt=1, description="stroke share kept free by the refinement")
     refine_stroke_weight: float = Field(4.0, gt=0, description="stroke term's curvature relative to the force term's")
     refine_dual_every: int = Field(50, ge=1, description="trials between stroke-multiplier updates")
-    min_improvement: float = Field(0.0, ge=0, lt=1, description="relative RMSE drop that counts as an improvement")
+    min_improvement: float = Field(0.001, ge=0, lt=1, description="relative RMSE drop that counts as an improvement (paper: 0)")
     time_budget_s: float | None = Field(None, gt=0, description="stop starting iterations after this wall time, s")
 
     @model_validator(mode="after")

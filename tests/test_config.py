@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from ilc_trainer.config import ConfigError, load_config
+from ilc_trainer.config import ConfigError, config_from_dict, load_config
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = ROOT / "configs"
@@ -151,3 +151,13 @@ def test_missing_and_malformed_config_files(tmp_path: Path) -> None:
         load_config(path)
     with pytest.raises(ConfigError, match="give exactly one of"):
         load_config(_write(tmp_path, "reference: {synthetic: bouncing, file: a.txt}\n", "both.yaml"))
+
+
+def test_defaults_are_the_best_measured_settings() -> None:
+    """A config without an ``ilc:`` section trains like configs/exp13.yaml (the benchmarked default)."""
+    exp13 = load_config(CONFIGS / "exp13.yaml")
+    bare = config_from_dict({"reference": {"synthetic": "static_random"}})
+    expected = exp13.ilc.model_dump()
+    got = bare.ilc.model_dump()
+    assert expected.pop("v_max") == bare.shaker_params().v_limit_v and got.pop("v_max") is None
+    assert got == expected
