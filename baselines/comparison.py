@@ -352,7 +352,7 @@ def write_plot(rows: Sequence[Row], path: str | Path) -> Path:
     by_key = {(r.experiment, r.method): r for r in rows}
     width = 0.8 / max(1, len(methods))
     x = np.arange(len(experiments))
-    fig, ax = plt.subplots(figsize=(max(6.0, 0.9 * len(experiments) * max(1, len(methods)) ** 0.5 + 2), 4),
+    fig, ax = plt.subplots(figsize=(min(14.0, max(6.0, 0.45 * len(experiments) * max(1, len(methods)) ** 0.5 + 2)), 4.5),
                            constrained_layout=True)
     for j, method in enumerate(methods):
         vals = [by_key[(e, method)].mean["rmse_n"] if (e, method) in by_key else np.nan for e in experiments]
