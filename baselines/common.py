@@ -37,6 +37,8 @@ def voltage_bound(model: ShakerModel, v_max_v: float | None, name: str = "v_max"
 
 #: relative margin kept below the stroke: the end-stop model steps sample by sample and differs from
 #: the whole-signal filter by ~1e-10 m, and its contact damping acts at any penetration, so a drive
+#: an optimum RMSE below this fraction of the reference RMS is an exact replication (ratio undefined)
+EXACT_RMSE_REL = 1e-6
 #: planned exactly at the stroke could touch the stop in an ``endstop`` simulation
 STROKE_MARGIN = 1e-7
 
@@ -65,13 +67,9 @@ def rerun_logger(config: Any, method: str, v_max_v: float) -> Any:
     Mode, URL and run directory come from the config (``output.rerun`` ``off`` gives a no-op
     logger). Use it as a context manager so ``run.rrd`` is published when the run ends.
     """
-    import yaml
-
     from ilc_trainer.rerun_log import RerunLogger
 
-    return RerunLogger(config.run_dir(method), config.output.rerun, name=f"{config.name} {method}",
-                       config_yaml=yaml.safe_dump(config.to_dict(), sort_keys=False), v_max=v_max_v,
-                       stroke_m=config.shaker_params().stroke_m, url=config.output.rerun_url)
+    return RerunLogger.for_run(config, config.run_dir(method), method, v_max_v)
 
 
 def log_row(logger: Any, row: dict[str, Any], best_rmse_n: float, reference_n: np.ndarray, drive_v: np.ndarray,

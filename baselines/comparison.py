@@ -36,6 +36,7 @@ import numpy as np
 import yaml
 
 from baselines import registry
+from baselines.common import EXACT_RMSE_REL
 from ilc_trainer.config import load_config
 from shaker_env.io import atomic_write_bytes, atomic_write_text
 
@@ -49,8 +50,6 @@ PAPER_COLUMNS: tuple[str, ...] = ("paper_exp", "paper_rmse_n", "paper_opr_pct", 
 PAPER_LABEL = "paper (real references, MATLAB)"
 #: the per-run details written beside the table
 RUNS_REPORT = "runs.md"
-#: an optimum RMSE below this fraction of the reference RMS is an exact replication (ratio undefined)
-EXACT_RMSE_REL = 1e-6
 
 #: Table 1 of the paper: Exp -> (motion type, frequency Hz, amplitude)
 PAPER_TABLE1: dict[int, tuple[str, str, str]] = {

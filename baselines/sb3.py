@@ -424,13 +424,9 @@ def log_rerun(result: Any, run_dir: Path, config: Config) -> None:
     """
     import csv
 
-    import yaml
-
     from ilc_trainer.rerun_log import RerunLogger
 
-    with RerunLogger(run_dir, config.output.rerun, name=f"{config.name} {result.method}",
-                     config_yaml=yaml.safe_dump(config.to_dict(), sort_keys=False), v_max=result.extra["v_max_v"],
-                     stroke_m=config.shaker_params().stroke_m, url=config.output.rerun_url) as log:
+    with RerunLogger.for_run(config, run_dir, result.method, result.extra["v_max_v"]) as log:
         m = result.history[-1]
         log.log_iteration(0, rmse_n=m["rmse_n"], opr_pct=m["opr_pct"], best_rmse_n=m["rmse_n"],
                           reference_n=result.compared_reference_n, simulated_n=result.force_n,

@@ -37,6 +37,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from baselines.common import (
+    EXACT_RMSE_REL,
     check_reference,
     history_entry,
     log_row,
@@ -272,7 +273,9 @@ def run(config: Config, progress: bool = False) -> RunResult:
         opt = solve_optimal(model, reference.force_n, v_max_v=config.optimal.v_max,
                             optimise_offset=config.optimal.optimise_offset, tolerance=config.optimal.tolerance)
         extra["optimal_rmse_n"] = opt.rmse_n
-        extra["rmse_ratio_to_optimal"] = sol.rmse_n / opt.rmse_n if opt.rmse_n > 0 else float("inf")
+        # An optimum at round-off level (a reference the shaker can follow exactly) gives no ratio.
+        ref_rms = float(np.sqrt(np.mean(reference.force_n**2)))
+        extra["rmse_ratio_to_optimal"] = sol.rmse_n / opt.rmse_n if opt.rmse_n > EXACT_RMSE_REL * ref_rms else None
     return RunResult(method="twr", reference=reference, offset_n=sol.offset_n, drive_v=sol.drive_v,
                      force_n=sol.force_n, displacement_m=sol.displacement_m, history=sol.history,
                      wall_s=wall, best_iteration=sol.best_iteration, extra=extra)
@@ -287,7 +290,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def summary(result: RunResult, doc: dict[str, Any], run_dir: Any) -> str:
         ratio = result.extra.get("rmse_ratio_to_optimal")
-        ratio_s = f"{ratio:.3f} x optimum" if ratio is not None else "optimum not solved"
+        ratio_s = f"{ratio:.3f} x optimum" if ratio is not None else "no ratio: the optimum is exact or not solved"
         return (f"twr: RMSE {doc['rmse_n']:.3f} N ({ratio_s}), OPR {doc['opr_pct']:.1f} %, "
                 f"best iteration {result.best_iteration}/{result.extra['iterations_run']}, "
                 f"model error {result.extra['model_error_pct']:g} %, {result.wall_s:.1f} s -> {run_dir}")

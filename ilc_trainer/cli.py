@@ -58,9 +58,7 @@ def _load(args: argparse.Namespace) -> Config:
 def _logger(config: Config, run_dir: Path, v_max: float) -> Any:
     from ilc_trainer.rerun_log import RerunLogger
 
-    return RerunLogger(run_dir, config.output.rerun, name=f"{config.name} (ilc)",
-                       config_yaml=yaml.safe_dump(config.to_dict(), sort_keys=False), v_max=v_max,
-                       stroke_m=config.shaker_params().stroke_m, url=config.output.rerun_url)
+    return RerunLogger.for_run(config, run_dir, "ilc", v_max)
 
 
 def summary_table(doc: dict[str, Any], run_dir: Path, name: str) -> str:

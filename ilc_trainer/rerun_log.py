@@ -283,6 +283,18 @@ class RerunLogger:
     gives the same guarantee.
     """
 
+    @classmethod
+    def for_run(cls, config: Any, run_dir: str | Path, method: str, v_max: float, **kwargs: Any) -> RerunLogger:
+        """The logger of one method's run of ``config``: mode, URL, config text and stroke from the config.
+
+        Every method names its recording ``"<experiment> (<method>)"`` so runs read alike side by side.
+        """
+        import yaml
+
+        return cls(run_dir, config.output.rerun, name=f"{config.name} ({method})",
+                   config_yaml=yaml.safe_dump(config.to_dict(), sort_keys=False), v_max=v_max,
+                   stroke_m=config.shaker_params().stroke_m, url=config.output.rerun_url, **kwargs)
+
     def __init__(
         self,
         run_dir: str | Path,

@@ -128,7 +128,8 @@ def test_cli_writes_history_and_ratio_to_the_optimum(tmp_path, monkeypatch, caps
     from shaker_env import references
     from shaker_env.references import Reference
 
-    force = np.pad(ShakerModel().simulate(2.0 * band_limited(2000, 1.0, 12.0, seed=5)).force_n, 0)
+    # four times what a 2 V drive makes: beyond the 5 V limit, so the optimum has a real (non-zero) error
+    force = 4.0 * ShakerModel().simulate(2.0 * band_limited(2000, 1.0, 12.0, seed=5)).force_n
 
     def synthetic(kind, seed=0, fs_hz=1000.0, pad_samples=0, **params):
         return Reference(np.pad(force, pad_samples), fs_hz, pad_samples, 0.0, {"kind": kind})
