@@ -28,23 +28,23 @@ def add_common_args(parser: argparse.ArgumentParser, config_required: bool = Tru
 
 def config_from_args(args: argparse.Namespace) -> Config:
     """Load the config and apply ``--set``, ``--seed``, ``--out`` and ``--rerun``."""
-    overrides = list(args.overrides)
+    values: dict[str, Any] = {}  # set as given: a path like "123" or "yes" must stay a string
     if args.seed is not None:
-        overrides.append(f"seed={args.seed}")
+        values["seed"] = args.seed
     if args.out is not None:
-        overrides.append(f"output.dir={args.out}")
+        values["output.dir"] = str(args.out)
     if getattr(args, "rerun", None) is not None:
-        overrides.append(f"output.rerun='{args.rerun}'")  # quoted: YAML reads a bare off as False
+        values["output.rerun"] = args.rerun
     if getattr(args, "rerun_url", None) is not None:
-        overrides.append(f"output.rerun_url={args.rerun_url}")
-    return load_config(args.config, overrides)
+        values["output.rerun_url"] = args.rerun_url
+    return load_config(args.config, list(args.overrides), values)
 
 
 def run_cli(main: Callable[[], int]) -> int:
     """Run ``main`` turning configuration and input errors into one clear line and exit code 2."""
     try:
         return main()
-    except (ConfigError, FileNotFoundError, ValueError) as exc:
+    except (ConfigError, OSError, ValueError) as exc:  # OSError: unwritable --out, a file in the way, ...
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

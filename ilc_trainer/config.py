@@ -11,8 +11,8 @@ A config file looks like::
     ilc: {...}   twr: {...}   optimal: {...}   sb3: {...}
     output: {dir: runs/exp13, rerun: save}
 
-Relative paths (``reference.file``, ``shaker``, ``output.dir``) resolve against the config file's
-folder, except ``output.dir`` which resolves against the working directory. Every key is
+Relative paths in ``reference.file`` and ``shaker`` resolve against the config file's folder;
+``output.dir`` resolves against the working directory. Every key is
 validated; errors name the file and the dotted key and suggest the closest valid key.
 """
 
@@ -55,7 +55,10 @@ class ReferenceConfig(BaseModel):
         if (self.synthetic is None) == (self.file is None):
             raise ValueError("give exactly one of 'synthetic: <kind>' or 'file: <path>'")
         if self.file is not None and self.model_extra:
-            raise ValueError(f"unknown key(s) {sorted(self.model_extra)} for a file reference")
+            declared = [n for n in type(self).model_fields if n != "synthetic"]
+            hints = [f"{k!r}" + (f" (did you mean {c[0]!r}?)" if (c := difflib.get_close_matches(k, declared, n=1)) else "")
+                     for k in sorted(self.model_extra)]
+            raise ValueError(f"unknown key(s) {', '.join(hints)} for a file reference (valid: {', '.join(declared)})")
         return self
 
     @property
@@ -142,7 +145,8 @@ class TWRConfig(_Section):
     regularisation: float = Field(1e-2, ge=0, description="lambda relative to max |G|^2")
     f_min_hz: float = Field(0.1, ge=0, description="lower edge of the inverse's band, Hz")
     f_max_hz: float = Field(100.0, gt=0, description="upper edge of the inverse's band, Hz")
-    v_max: float = Field(5.0, gt=0, description="drive clip each iteration, V (capped at the amplifier limit)")
+    v_max: float | None = Field(None, gt=0, description="drive clip each iteration, V (default: the shaker's "
+                                "v_limit_v; capped there)")
     model_error_pct: float = Field(0.0, ge=0, lt=100,
                                    description="invert a model whose dynamics parameters are off by this many %")
     optimise_offset: bool = Field(True, description="re-estimate the reference offset as the mean error")
@@ -158,8 +162,8 @@ class TWRConfig(_Section):
 class OptimalConfig(_Section):
     """``optimal:``: the constrained optimum (physical limit)."""
 
-    v_max: float = Field(5.0, gt=0, description="voltage bound of the optimum, V (default: the amplifier "
-                         "limit v_limit_v of the APS 400; capped at shaker.v_limit_v)")
+    v_max: float | None = Field(None, gt=0, description="voltage bound of the optimum, V (default: the shaker's "
+                                "v_limit_v; capped there)")
     tolerance: float = Field(1e-8, gt=0, description="Clarabel's duality-gap (abs and rel) and feasibility tolerance")
     optimise_offset: bool = True
 
@@ -201,7 +205,7 @@ class Config(_Section):
     """A whole experiment config."""
 
     name: str = "run"
-    seed: int = 0
+    seed: int = Field(0, ge=0)
     reference: ReferenceConfig
     shaker: ShakerParams | str | dict[str, Any] = Field(default_factory=dict)
     stroke_mode: Literal["terminate", "endstop", "ignore"] = "terminate"
@@ -286,10 +290,9 @@ class Config(_Section):
         """The resolved config as plain data (what ``config.yaml`` in a run directory holds)."""
         data = self.model_dump(mode="json", exclude={"base_dir", "source"})
         data["reference"] = self.reference.model_dump(mode="json", exclude_none=True)
-        if isinstance(self.shaker, (dict, ShakerParams)):
-            data["shaker"] = self.shaker_params().to_dict()
-        else:
-            data["shaker"] = str(self.resolve(self.shaker))
+        # The values, also when they came from a file: config.yaml then reproduces the run by itself, and
+        # resuming or reusing a run notices an edited shaker file.
+        data["shaker"] = self.shaker_params().to_dict()
         if self.reference.file is not None:
             data["reference"]["file"] = str(self.resolve(self.reference.file))
         return data
@@ -333,20 +336,25 @@ def apply_override(data: dict[str, Any], assignment: str, source: str = "--set")
     if "=" not in assignment:
         raise ConfigError(f"{source} {assignment!r}: expected key=value, e.g. ilc.hidden=64")
     key, raw = assignment.split("=", 1)
-    parts = [p for p in key.strip().split(".") if p]
-    if not parts:
-        raise ConfigError(f"{source} {assignment!r}: empty key")
     try:
         value = yaml.safe_load(raw)
     except yaml.YAMLError:
         value = raw
+    set_dotted(data, key, value, f"{source} {assignment!r}")
+
+
+def set_dotted(data: dict[str, Any], key: str, value: Any, source: str = "override") -> None:
+    """Set ``data[a][b][c] = value`` for ``key = "a.b.c"`` in place (sections created as needed)."""
+    parts = [p for p in key.strip().split(".") if p]
+    if not parts:
+        raise ConfigError(f"{source}: empty key")
     node = data
     for p in parts[:-1]:
         child = node.get(p)
         if child is None:
             child = node[p] = {}
         if not isinstance(child, dict):
-            raise ConfigError(f"{source} {assignment!r}: '{p}' is not a section")
+            raise ConfigError(f"{source}: '{p}' is not a section")
         node = child
     node[parts[-1]] = value
 
@@ -364,8 +372,15 @@ def config_from_dict(data: dict[str, Any], source: str = "<config>", base_dir: P
     return cfg
 
 
-def load_config(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> Config:
-    """Read, override (``dotted.key=value`` strings) and validate a YAML config file."""
+def load_config(path: str | Path, overrides: list[str] | tuple[str, ...] = (),
+                values: dict[str, Any] | None = None) -> Config:
+    """Read, override and validate a YAML config file.
+
+    Args:
+        path: the YAML file.
+        overrides: ``dotted.key=value`` strings, values parsed as YAML (``--set``).
+        values: ``{dotted.key: value}`` set as given, after ``overrides`` (``--out``, ``--seed``...).
+    """
     path = Path(path)
     try:
         text = path.read_text()
@@ -384,4 +399,6 @@ def load_config(path: str | Path, overrides: list[str] | tuple[str, ...] = ()) -
         raise ConfigError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
     for item in overrides:
         apply_override(data, item)
+    for key, value in (values or {}).items():
+        set_dotted(data, key, value)
     return config_from_dict(data, source=str(path), base_dir=path.resolve().parent)

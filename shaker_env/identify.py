@@ -234,7 +234,7 @@ def read_test(path: str | Path, moving_mass_kg: float = ShakerParams.moving_mass
     with path.open(newline="", encoding="utf-8-sig") as fh:
         for header_line, line in enumerate(fh, start=1):  # noqa: B007 (the line number is used after the loop)
             if line.split("#", 1)[0].strip():
-                header = [c.strip() for c in next(csv.reader([line]))]
+                header = [c.strip().lower() for c in next(csv.reader([line]))]  # case-insensitive, like references.load_csv
                 break
     if header is None:
         raise IdentificationError(f"{path}: empty file, expected a header row t_s,voltage_v,acceleration_m_s2")
@@ -1022,7 +1022,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         warnings.simplefilter("always", DistortionWarning)
         try:
             code = _main(args)
-        except (ValueError, FileNotFoundError) as exc:  # IdentificationError, bad YAML, bad options
+        except (ValueError, OSError) as exc:  # IdentificationError, bad YAML, bad options, unwritable paths
             error = exc
     for w in caught:
         print(f"warning: {w.message}", file=sys.stderr)

@@ -40,6 +40,7 @@ as the paper's Exp 16 did.
 
 from __future__ import annotations
 
+import difflib
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -611,14 +612,22 @@ def synthetic_parameters(kind: str) -> dict[str, Any]:
 
 def _check_kind(kind: Any) -> None:
     if kind not in SYNTHETIC_KINDS:
-        raise ValueError(f"synthetic: unknown kind {kind!r} (valid: {', '.join(SYNTHETIC_KINDS)})")
+        raise ValueError(f"synthetic: unknown kind {kind!r}{_did_you_mean(kind, SYNTHETIC_KINDS)} "
+                         f"(valid: {', '.join(SYNTHETIC_KINDS)})")
+
+
+def _did_you_mean(name: Any, valid: Any) -> str:
+    close = difflib.get_close_matches(str(name), list(valid), n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
 
 
 def _resolve(kind: str, params: dict[str, Any]) -> dict[str, Any]:
     spec = {**_PARAMS[kind], **_COMMON}
     for name in params:
         if name not in spec:
-            raise ValueError(f"synthetic({kind!r}): unknown parameter {name!r} (valid: {', '.join(spec)})")
+            valid = [*spec, "seed", "fs_hz", "pad_samples"]
+            raise ValueError(f"synthetic({kind!r}): unknown parameter {name!r}{_did_you_mean(name, valid)} "
+                             f"(valid: {', '.join(valid)})")
     out = {}
     for name, (default, check) in spec.items():
         value = params.get(name, default)

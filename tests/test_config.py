@@ -161,3 +161,37 @@ def test_defaults_are_the_best_measured_settings() -> None:
     got = bare.ilc.model_dump()
     assert expected.pop("v_max") == bare.shaker_params().v_limit_v and got.pop("v_max") is None
     assert got == expected
+
+
+def test_cli_values_are_not_parsed_as_yaml(tmp_path: Path) -> None:
+    """``--out yes`` or ``--out 123`` are folder names, not a boolean or a number."""
+    import argparse
+
+    from ilc_trainer.cli_common import add_common_args, config_from_args
+
+    parser = argparse.ArgumentParser()
+    add_common_args(parser)
+    for out in ("yes", "123", "a: b", "x #y"):
+        cfg = config_from_args(parser.parse_args(["--config", str(CONFIGS / "ci.yaml"), "--out", out, "--rerun", "off"]))
+        assert cfg.output.dir == out and cfg.output.rerun == "off"
+
+
+def test_shaker_file_is_resolved_into_the_stored_config(tmp_path: Path) -> None:
+    from shaker_env import ShakerParams
+
+    ShakerParams(stroke_m=0.03).to_yaml(tmp_path / "shaker.yaml")
+    (tmp_path / "c.yaml").write_text("reference: {synthetic: bouncing}\nshaker: shaker.yaml\n")
+    assert load_config(tmp_path / "c.yaml").to_dict()["shaker"]["stroke_m"] == 0.03
+
+
+def test_misspelt_reference_keys_get_a_suggestion(tmp_path: Path) -> None:
+    path = tmp_path / "c.yaml"
+    path.write_text("reference: {synthetic: bouncing, pad_sample: 100}\n")
+    with pytest.raises(ConfigError, match=r"c\.yaml: reference: .*'pad_sample' \(did you mean 'pad_samples'\?\)"):
+        load_config(path).build_reference()
+    path.write_text("reference: {synthetic: bouncin}\n")
+    with pytest.raises(ConfigError, match=r"did you mean 'bouncing'"):
+        load_config(path).build_reference()
+    path.write_text("reference: {file: x.csv, pad_sample: 100}\n")
+    with pytest.raises(ConfigError, match=r"'pad_sample' \(did you mean 'pad_samples'\?\)"):
+        load_config(path)

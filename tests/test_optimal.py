@@ -235,4 +235,4 @@ def test_run_with_a_real_synthetic_reference(tmp_path):
     np.testing.assert_array_equal(result.reference.force_n, ref.force_n)
     assert result.extra["certificate"]["status"] == "Solved"
     assert np.max(np.abs(result.displacement_m)) <= cfg.shaker_params().stroke_m
-    assert np.max(np.abs(result.drive_v)) <= cfg.optimal.v_max
+    assert np.max(np.abs(result.drive_v)) <= cfg.shaker_params().v_limit_v

@@ -381,7 +381,7 @@ def test_custom_rate_duration_and_padding():
 @pytest.mark.parametrize("call, words", [
     (lambda: synthetic("jogging"), ("unknown kind 'jogging' (valid: bouncing, walking, static_random, "
                                     "in_motion_random)")),
-    (lambda: synthetic("walking", pace=2.0), "synthetic('walking'): unknown parameter 'pace' (valid: pace_hz,"),
+    (lambda: synthetic("walking", pace=2.0), "synthetic('walking'): unknown parameter 'pace' (did you mean 'pace_hz'?)"),
     (lambda: synthetic("bouncing", amplitude="medium"),
      "amplitude='medium' is invalid: expected 'low' or 'high' or a number"),
     (lambda: synthetic("walking", amplitude="low"), "amplitude='low' is invalid: expected a number"),

@@ -179,5 +179,6 @@ def test_solver_defaults_are_the_config_defaults():
     opt_sig = inspect.signature(solve_optimal).parameters
     assert opt_sig["tolerance"].default == OptimalConfig.model_fields["tolerance"].default
     assert opt_sig["optimise_offset"].default == OptimalConfig.model_fields["optimise_offset"].default
-    # the optimum's default bound is the amplifier limit, which the config states as 5 V
-    assert OptimalConfig.model_fields["v_max"].default == ShakerModel().params.v_limit_v
+    # both default the voltage bound to the shaker's own amplifier limit (None)
+    assert opt_sig["v_max_v"].default is None and OptimalConfig.model_fields["v_max"].default is None
+    assert twr_sig["v_max_v"].default is None and TWRConfig.model_fields["v_max"].default is None
