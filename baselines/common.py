@@ -6,6 +6,7 @@ from typing import Any
 
 import numpy as np
 
+from shaker_env.limits import voltage_limit_v
 from shaker_env.metrics import evaluate
 from shaker_env.model import ShakerModel
 
@@ -25,14 +26,9 @@ def check_reference(reference_n: np.ndarray, name: str = "reference_n") -> np.nd
 def voltage_bound(model: ShakerModel, v_max_v: float | None, name: str = "v_max") -> float:
     """The drive bound actually usable: ``v_max_v`` (default: the amplifier limit), at most the limit.
 
-    A bound above ``params.v_limit_v`` would be meaningless because the model saturates there.
+    (:func:`shaker_env.limits.voltage_limit_v`, the one the safety check uses.)
     """
-    limit = model.params.v_limit_v
-    if v_max_v is None:
-        return float(limit)
-    if not np.isfinite(v_max_v) or v_max_v <= 0:
-        raise ValueError(f"{name}: expected a finite voltage bound > 0 V, got {v_max_v!r}")
-    return float(min(v_max_v, limit))
+    return voltage_limit_v(model, v_max_v, name)
 
 
 #: relative margin kept below the stroke: the end-stop model steps sample by sample and differs from

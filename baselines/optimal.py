@@ -6,6 +6,14 @@ For the linear model the best drive is the convex quadratic programme::
     subject to  s_{i+1} = A_d s_i + B_d V_i,  s_0 = 0  (the model's own ZOH matrices, state [x, v, a])
                 F_i = m a_{i+1},  x_i = x_{i+1}-component  (the model's sample convention)
                 |V_i| <= v_max,   |x_i| <= stroke
+                s_n = 0                             (end at rest: the drive brakes the mass within the
+                                                     reference's zero padding, see below)
+
+End at rest: a drive file is played and then the DAQ stops at 0 V. Without the terminal constraint
+the optimum freely parks the mass off centre with a DC voltage (a held displacement costs no force)
+and stopping it then kicks the structure with the free response (238 N on exp13). With ``s_n = 0``
+the state after the last sample is zero, so 0 V from then on keeps the shaker at rest exactly. The
+problem stays convex and feasible (the zero drive satisfies every constraint).
 
 It is written over the state-space equations as a sparse QP and solved by Clarabel's interior-point
 method. The states are scaled to their typical magnitudes (0.05 m, 0.5 m/s, 10 m/s^2) and the force
@@ -42,6 +50,7 @@ from baselines.common import (
 )
 from ilc_trainer.config import Config
 from ilc_trainer.outputs import RunResult
+from shaker_env.limits import Runout, StrokeError, make_safe
 from shaker_env.metrics import best_offset_n
 from shaker_env.model import ShakerModel
 
@@ -75,11 +84,12 @@ class QPProblem:
     cones: list[Any]
     n_samples: int
     optimise_offset: bool
+    end_at_rest: bool = False
 
     @property
     def n_equalities(self) -> int:
-        """Rows of the zero cone (dynamics and error definitions); the box rows follow."""
-        return 4 * self.n_samples
+        """Rows of the zero cone (dynamics, error definitions, terminal state); the box rows follow."""
+        return 4 * self.n_samples + (3 if self.end_at_rest else 0)
 
     def drive_v(self, x: np.ndarray) -> np.ndarray:
         """The drive samples (V) of a solution vector ``x``."""
@@ -107,6 +117,7 @@ class OptimalSolution:
         qp_force_n: the force implied by the QP's own state variables, N (before clipping).
         qp_displacement_m: the displacement implied by the QP's states, m (before clipping).
         qp_drive_v: the solver's drive before the tolerance-level clipping, V.
+        runout: the free response after ``drive_v`` ends (:func:`shaker_env.limits.make_safe`).
         certificate: solver status, objectives, duality gap, residuals, violations (JSON-ready).
         build_s: time to assemble the QP (scipy.sparse), s.
         solve_s: time of the interior-point solve (Clarabel set-up, factorisations, iterations), s.
@@ -119,6 +130,7 @@ class OptimalSolution:
     qp_force_n: np.ndarray
     qp_displacement_m: np.ndarray
     qp_drive_v: np.ndarray
+    runout: Runout
     certificate: dict[str, Any] = field(default_factory=dict)
     build_s: float = 0.0
     solve_s: float = 0.0
@@ -130,7 +142,7 @@ class OptimalSolution:
 
 
 def build_qp(model: ShakerModel, reference_n: np.ndarray, v_max_v: float, stroke_m: float,
-             optimise_offset: bool = True) -> QPProblem:
+             optimise_offset: bool = True, end_at_rest: bool = True) -> QPProblem:
     """Assemble the scaled sparse QP of the module docstring from ``model.ad`` and ``model.bd[:, 0]``.
 
     Args:
@@ -139,6 +151,7 @@ def build_qp(model: ShakerModel, reference_n: np.ndarray, v_max_v: float, stroke
         v_max_v: drive bound, V.
         stroke_m: displacement bound, m.
         optimise_offset: add the reference offset ``b`` as a free variable.
+        end_at_rest: add the terminal constraint ``s_n = 0`` (3 equality rows).
     """
     ref = check_reference(reference_n)
     n = ref.size
@@ -172,8 +185,15 @@ def build_qp(model: ShakerModel, reference_n: np.ndarray, v_max_v: float, stroke
         rows.append(r)
         cols.append(np.full(n, n_x - 1))
         vals.append(np.ones(n))
-    a_eq = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(4 * n, n_x))
-    b_eq = np.concatenate([np.zeros(3 * n), -ref / FORCE_SCALE_N])
+    n_eq = 4 * n
+    if end_at_rest:
+        # Terminal state z_n = 0: with 0 V afterwards the shaker stays at rest.
+        rows.append(n_eq + np.arange(3))
+        cols.append(i_z[-1] + np.arange(3))
+        vals.append(np.ones(3))
+        n_eq += 3
+    a_eq = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n_eq, n_x))
+    b_eq = np.concatenate([np.zeros(3 * n), -ref / FORCE_SCALE_N, np.zeros(n_eq - 4 * n)])
 
     # Box constraints as  +-V <= v_max  and  +-z_x <= stroke / scale.
     def select(idx: np.ndarray) -> sp.csc_matrix:
@@ -186,8 +206,8 @@ def build_qp(model: ShakerModel, reference_n: np.ndarray, v_max_v: float, stroke
     p = sp.csc_matrix((np.full(n, 2.0), (i_e, i_e)), shape=(n_x, n_x))  # 0.5 x'Px = sum e^2
     return QPProblem(
         P=p, q=np.zeros(n_x), A=sp.vstack([a_eq, a_in]).tocsc(), b=np.concatenate([b_eq, b_in]),
-        cones=[clarabel.ZeroConeT(4 * n), clarabel.NonnegativeConeT(4 * n)],
-        n_samples=n, optimise_offset=optimise_offset,
+        cones=[clarabel.ZeroConeT(n_eq), clarabel.NonnegativeConeT(4 * n)],
+        n_samples=n, optimise_offset=optimise_offset, end_at_rest=end_at_rest,
     )
 
 
@@ -206,27 +226,6 @@ def _kkt_residuals(qp: QPProblem, x: np.ndarray, s: np.ndarray, z: np.ndarray) -
     }
 
 
-def _fit_stroke(drive_v: np.ndarray, model: ShakerModel, stroke_m: float) -> tuple[np.ndarray, float, Any]:
-    """``drive_v`` scaled (if need be) so that ``|x| <= stroke_m``; returns (drive, scale, simulation).
-
-    Checked on the fast linear path first, then with the model's own (possibly step-by-step)
-    simulation, which has the last word.
-    """
-    drive, scale = drive_v.copy(), 1.0
-    for plant in (model.linear_twin(), model):
-        for _ in range(4):
-            sim = plant.simulate(drive)
-            peak = float(np.max(np.abs(sim.displacement_m)))
-            if peak <= stroke_m:
-                break
-            factor = stroke_m / peak * (1.0 - 1e-12)
-            drive *= factor
-            scale *= factor
-        else:
-            raise OptimalSolveError(f"the optimal drive still exceeds the stroke ({peak:.9f} m > {stroke_m:.9f} m)")
-    return drive, scale, sim
-
-
 def solve_optimal(
     model: ShakerModel,
     reference_n: np.ndarray,
@@ -234,6 +233,7 @@ def solve_optimal(
     v_max_v: float | None = None,
     stroke_m: float | None = None,
     optimise_offset: bool = True,
+    end_at_rest: bool = True,
     tolerance: float = 1e-8,
     verbose: bool = False,
     max_threads: int = 0,
@@ -247,14 +247,17 @@ def solve_optimal(
         stroke_m: displacement bound, m (default and cap: ``model.params.stroke_m``); the QP keeps
             ``|x| <= (1 - STROKE_MARGIN) * stroke_m`` (see :data:`baselines.common.STROKE_MARGIN`).
         optimise_offset: also optimise the reference offset ``b`` (else ``b = 0``).
+        end_at_rest: constrain the state after the last sample to zero, so that stopping the drive
+            there leaves the shaker at rest (see the module docstring).
         tolerance: Clarabel's absolute and relative duality-gap and feasibility tolerance.
         verbose: print Clarabel's iteration log.
         max_threads: threads for Clarabel (0: its choice; the QDLDL factorisation is serial).
 
     Returns:
         An :class:`OptimalSolution`. The handed-out drive is the solver's drive clipped to +-v_max and,
-        if the solver's tolerance left the stroke exceeded by a hair, scaled down until ``|x| <= stroke``
-        exactly (the model is linear from rest); metrics come from re-simulating that drive.
+        if the solver's tolerance left the stroke (drive or run-out) exceeded by a hair, scaled down until
+        ``|x| <= stroke`` exactly (:func:`shaker_env.limits.make_safe`; the model is linear from rest);
+        metrics come from re-simulating that drive.
 
     Raises:
         ValueError: bad reference or bounds.
@@ -268,7 +271,7 @@ def solve_optimal(
     n = ref.size
 
     t0 = time.perf_counter()
-    qp = build_qp(model, ref, v_max, stroke, optimise_offset)
+    qp = build_qp(model, ref, v_max, stroke, optimise_offset, end_at_rest)
     t1 = time.perf_counter()
     # Iterative refinement of the KKT solves is off: on this well-scaled QP it roughly halves the
     # time with no loss of accuracy (the certificate below is recomputed independently). Should
@@ -299,7 +302,12 @@ def solve_optimal(
 
     # Hand out a drive that honours both limits exactly: clip the solver-tolerance overshoot of the
     # voltage, then scale the whole drive if the stroke is exceeded (linear from rest, so exact).
-    drive, scale, final = _fit_stroke(np.clip(qp_drive, -v_max, v_max), model, stroke)
+    try:
+        safe = make_safe(model, qp_drive, v_max, stroke_m=stroke, stroke_share=1.0, headroom=1.0 - 1e-12,
+                         max_tries=4)
+    except StrokeError as exc:
+        raise OptimalSolveError(f"the optimal drive still exceeds the stroke: {exc}") from None
+    drive, scale, final = safe.drive_v, safe.scale, safe.sim
     offset = best_offset_n(ref, final.force_n) if optimise_offset else 0.0
     sse_final = float(np.sum((ref + offset - final.force_n) ** 2))
 
@@ -332,6 +340,8 @@ def solve_optimal(
         "qp_voltage_violation_v": float(max(0.0, np.max(np.abs(qp_drive)) - v_max)),
         "qp_stroke_violation_m": float(max(0.0, np.max(np.abs(qp_disp)) - stroke)),
         "drive_scale": float(scale),
+        "end_at_rest": bool(end_at_rest),
+        "qp_end_state": [float(v) for v in states[-1]],
         "v_max_v": v_max,
         "stroke_m": stroke / (1.0 - STROKE_MARGIN),
         "stroke_margin_rel": STROKE_MARGIN,
@@ -342,7 +352,8 @@ def solve_optimal(
     }
     return OptimalSolution(
         drive_v=drive, offset_n=offset, force_n=final.force_n, displacement_m=final.displacement_m,
-        qp_force_n=qp_force, qp_displacement_m=qp_disp, qp_drive_v=qp_drive, certificate=certificate,
+        qp_force_n=qp_force, qp_displacement_m=qp_disp, qp_drive_v=qp_drive, runout=safe.runout,
+        certificate=certificate,
         build_s=t1 - t0, solve_s=t2 - t1,
     )
 
@@ -363,7 +374,9 @@ def run(config: Config) -> RunResult:
     wall = time.perf_counter() - t0
     row = history_entry(0, reference.force_n, sol.offset_n, sol.force_n, wall, config.tolerance_n,
                         reference.fs_hz, peak_voltage_v=float(np.max(np.abs(sol.drive_v))),
-                        peak_displacement_m=float(np.max(np.abs(sol.displacement_m))))
+                        peak_displacement_m=max(float(np.max(np.abs(sol.displacement_m))),
+                                                sol.runout.peak_displacement_m),
+                        runout_peak_force_n=sol.runout.peak_force_n)
     cert = sol.certificate
     extra = {
         "certificate": cert,
@@ -380,7 +393,7 @@ def run(config: Config) -> RunResult:
                 reference.fs_hz)
     return RunResult(method="optimal", reference=reference, offset_n=sol.offset_n, drive_v=sol.drive_v,
                      force_n=sol.force_n, displacement_m=sol.displacement_m, history=[row], wall_s=wall,
-                     best_iteration=0, extra=extra)
+                     best_iteration=0, extra=extra, runout=sol.runout)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -48,11 +48,14 @@ Evaluation
     One deterministic rollout (``model.predict(obs, deterministic=True)``) over the experiment's whole
     reference, offset 0. The rollout runs the env with the stroke ignored so that the agent's complete
     drive exists even where it would leave the stroke; that drive is then checked by simulating it in
-    ``"terminate"`` mode (the drive is within ``+- min(sb3.v_max, v_limit_v)`` by construction). If it
-    violates the stroke, ``metrics.json`` says so (``stroke_violated: true``, ``first_violation_s``,
-    ``raw_peak_displacement_m``) and the handed-out drive is the agent's drive scaled down until the
-    simulation stays within the stroke (``stroke_fix: "scaled"``, ``drive_scale``); otherwise
-    ``stroke_fix: "none"`` and ``drive_scale: 1``. The metrics are those of the handed-out drive.
+    ``"terminate"`` mode, followed by its run-out at 0 V (the drive is within ``+- min(sb3.v_max,
+    v_limit_v)`` by construction). If drive or run-out violates the stroke, ``metrics.json`` says so
+    (``stroke_violated: true``, ``first_violation_s``, ``raw_peak_displacement_m``) and the handed-out
+    drive is the agent's drive scaled down until the simulation stays within the stroke
+    (:func:`shaker_env.limits.make_safe`; ``stroke_fix: "scaled"``, ``drive_scale``); otherwise
+    ``stroke_fix: "none"`` and ``drive_scale: 1``. The metrics are those of the handed-out drive. The
+    agent's drive is not made to end at rest: ``runout_peak_force_n`` and ``end_displacement_m``
+    report what stopping it does.
 
 Outputs (in the run directory, beside what :func:`ilc_trainer.outputs.write_run` writes)
     ``model.zip`` (the trained agent), ``progress.csv`` (SB3's own logger writes it, CSV and stdout,
@@ -78,6 +81,7 @@ import numpy as np
 from ilc_trainer.config import Config, ConfigError
 from ilc_trainer.outputs import RunResult
 from shaker_env.io import atomic_write_bytes
+from shaker_env.limits import make_safe, simulate_with_runout
 from shaker_env.references import Reference
 
 ALGOS: tuple[str, ...] = ("ppo", "sac", "td3")
@@ -293,27 +297,6 @@ def rollout(agent: Any, env: gym.Env, reference: Reference) -> np.ndarray:
     return drive
 
 
-def within_stroke(model: Any, drive_v: np.ndarray, max_tries: int = 50) -> tuple[np.ndarray, Any, float]:
-    """``drive_v`` scaled down (if need be) until ``model`` (terminate mode) stays within the stroke.
-
-    Returns ``(drive, simulation, scale)``. The model is linear inside the stroke, so the first scale
-    ``0.999 stroke / peak`` normally suffices; the loop only guards the saturated case.
-    """
-    sim = model.simulate(drive_v)
-    scale = 1.0
-    stroke = model.params.stroke_m
-    for _ in range(max_tries):
-        if not sim.stroke_violated:
-            return drive_v * scale, sim, scale
-        peak = float(np.max(np.abs(sim.displacement_m)))
-        scale *= min(0.999 * stroke / peak, 0.99)
-        sim = model.simulate(drive_v * scale)
-    if sim.stroke_violated:
-        scale = 0.0
-        sim = model.simulate(np.zeros_like(drive_v))
-    return drive_v * scale, sim, scale
-
-
 # -- the method ----------------------------------------------------------------------------------
 def run(config: Config, algo: str | None = None, run_dir: str | Path | None = None) -> Any:
     """Train an SB3 agent and evaluate it on the config's reference; returns a :class:`RunResult`.
@@ -366,8 +349,18 @@ def run(config: Config, algo: str | None = None, run_dir: str | Path | None = No
     eval_env = make_env(config, stroke_mode="ignore")
     raw_drive = np.clip(rollout(agent, eval_env, reference), -v_bound, v_bound)
     eval_env.close()
-    raw = eval_model.simulate(raw_drive)
-    drive, sim, scale = within_stroke(eval_model, raw_drive)
+    raw, raw_runout = simulate_with_runout(eval_model, raw_drive)
+    # The agent's drive as it is, scaled into the stroke (drive and run-out) if need be.
+    safe = make_safe(eval_model, raw_drive, v_bound, stroke_share=1.0, headroom=0.999)
+    drive, sim, scale = safe.drive_v, safe.sim, safe.scale
+    stroke = eval_model.params.stroke_m
+    runout_over = np.abs(raw_runout.displacement_m) > stroke
+    if raw.stroke_violated:
+        first_violation_s: float | None = float(raw.first_violation / reference.fs_hz)
+    elif runout_over.any():
+        first_violation_s = float((raw_drive.size + int(runout_over.argmax())) / reference.fs_hz)
+    else:
+        first_violation_s = None
     eval_wall = time.perf_counter() - t_eval
     wall = time.perf_counter() - t0
 
@@ -394,9 +387,9 @@ def run(config: Config, algo: str | None = None, run_dir: str | Path | None = No
         "episode_s": float(sb.episode_s),
         "observation": {"m": sb.m, "decimation": sb.decimation, "size": int(env.observation_space.shape[0])},
         "v_max_v": v_bound,
-        "stroke_violated": bool(raw.stroke_violated),
-        "first_violation_s": (float(raw.first_violation / reference.fs_hz) if raw.stroke_violated else None),
-        "raw_peak_displacement_m": float(np.max(np.abs(raw.displacement_m))),
+        "stroke_violated": first_violation_s is not None,
+        "first_violation_s": first_violation_s,
+        "raw_peak_displacement_m": safe.raw_peak_displacement_m,
         "raw_rmse_n": raw_m["rmse_n"],
         "stroke_fix": "scaled" if scale != 1.0 else "none",
         "drive_scale": float(scale),
@@ -409,7 +402,7 @@ def run(config: Config, algo: str | None = None, run_dir: str | Path | None = No
                 "wall_s": wall, "timesteps": int(agent.num_timesteps)}]
     result = RunResult(method=algo, reference=reference, offset_n=0.0, drive_v=drive, force_n=sim.force_n,
                        displacement_m=sim.displacement_m, history=history, wall_s=wall, best_iteration=0,
-                       extra=extra)
+                       extra=extra, runout=safe.runout)
     if config.output.rerun != "off":
         log_rerun(result, run_dir, config)
     return result

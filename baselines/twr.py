@@ -9,9 +9,14 @@ band-limited inverse of the shaker's frequency response, over the whole padded r
 
 ``G`` is the discrete force FRF of the *inverse model* (the true model, or with ``model_error_pct``
 a deliberately mismatched one, to show robustness). ``lambda`` is relative to ``max |G|^2`` over
-the band. Stroke: when a corrected drive would leave +-stroke, the correction is scaled back (bisection
-on its step) to the largest fraction that keeps the stroke, so every iterate is a drive the shaker can
-play; the best iterate (lowest RMSE) is handed out.
+the band. Run-out: the signals run on past the reference's end for ``runout_s`` (2 s for the APS 400)
+with the drive held at 0 V (as when the DAQ stops) and a zero-force target, so the corrections also
+brake the mass before the drive ends (``brake``); only the drive's own samples are corrected. Stroke:
+when a corrected drive would leave +-stroke (during the drive or its run-out), the correction is
+scaled back (bisection on its step) to the largest fraction that keeps the stroke, so every iterate
+is a drive the shaker can play; the best iterate (lowest RMSE over the reference) is handed out. The
+inverse-plus-projection step is no descent on the run-out's force, so braking is good, not exact:
+``runout_peak_force_n`` (history rows and ``metrics.json``) says how good.
 
 Offset: with ``twr.optimise_offset`` (default) the reference offset is re-estimated each iteration as
 the mean error, ``b_k = mean(F_k - F_ref)`` (the least-squares offset for the current force; the shaker
@@ -47,6 +52,7 @@ from baselines.common import (
 )
 from ilc_trainer.config import Config
 from ilc_trainer.outputs import RunResult
+from shaker_env.limits import Runout, runout, runout_samples, simulate_with_runout
 from shaker_env.metrics import best_offset_n
 from shaker_env.model import ShakerModel, SimResult
 from shaker_env.params import ShakerParams
@@ -67,6 +73,7 @@ class TWRSolution:
         history: one row per iteration (0 = zero drive).
         best_iteration: iteration that produced ``drive_v``.
         inverse_params: the parameters of the model that was inverted.
+        runout: the free response after ``drive_v`` ends.
     """
 
     drive_v: np.ndarray
@@ -76,6 +83,7 @@ class TWRSolution:
     history: list[dict[str, Any]] = field(default_factory=list)
     best_iteration: int = 0
     inverse_params: ShakerParams | None = None
+    runout: Runout | None = None
 
     @property
     def rmse_n(self) -> float:
@@ -143,6 +151,8 @@ def twr_solve(
     optimise_offset: bool = True,
     tolerance_n: float = 10.0,
     bisection_steps: int = 12,
+    runout_s: float | None = None,
+    brake: bool = True,
     progress: bool = False,
     on_iteration: Callable[[dict[str, Any], np.ndarray, SimResult], None] | None = None,
 ) -> TWRSolution:
@@ -160,6 +170,9 @@ def twr_solve(
         optimise_offset: re-estimate the offset as the mean error each iteration (else 0).
         tolerance_n: OPR tolerance for the history, N.
         bisection_steps: halvings when scaling back a correction that would exceed the stroke.
+        runout_s: run-out after the drive (0 V held), s (default: until the free response has decayed,
+            :func:`shaker_env.limits.default_runout_s`); the stroke check covers it.
+        brake: track the run-out's force with target zero, so the drive stops the mass before it ends.
         progress: show a tqdm bar.
         on_iteration: called with ``(history_row, drive_v, sim)`` after every iteration (``sim`` is
             the plant's :class:`~shaker_env.model.SimResult` for ``drive_v``).
@@ -175,62 +188,85 @@ def twr_solve(
     v_max = voltage_bound(model, v_max_v)
     stroke = usable_stroke_m(model)  # a hair inside the stroke (see baselines.common)
     inv = inverse_model if inverse_model is not None else model
-    h = regularised_inverse(inv, ref.size, regularisation, f_min_hz, f_max_hz)
     plant = model.linear_twin()  # every iterate stays inside the stroke, where the plant is linear
     fs = model.fs_hz
+    n = ref.size
+    n_tail = runout_samples(model, runout_s)
+    # The iteration runs over the drive and its run-out (0 V held after the drive). With ``brake``
+    # the run-out's force is tracked with target zero, so the corrections stop the mass before the
+    # drive ends; either way the stroke check covers the run-out.
+    n_track = n + (n_tail if brake else 0)
+    h = regularised_inverse(inv, n_track, regularisation, f_min_hz, f_max_hz)
+    target = np.zeros(n_track)
     t0 = time.perf_counter()
 
-    drive = np.zeros(ref.size)
-    sim = plant.simulate(drive)
-    offset = best_offset_n(ref, sim.force_n) if optimise_offset else 0.0
-    history = [history_entry(0, ref, offset, sim.force_n, time.perf_counter() - t0, tolerance_n, fs,
-                             step_fraction=0.0, peak_voltage_v=0.0,
-                             peak_displacement_m=float(np.max(np.abs(sim.displacement_m))))]
+    def play(drive_v: np.ndarray) -> tuple[SimResult, float]:
+        """Simulation over the tracked horizon and the peak |x| over drive and run-out."""
+        sim_t = plant.simulate(np.concatenate([drive_v, np.zeros(n_track - n)]))
+        peak = float(np.max(np.abs(sim_t.displacement_m)))
+        if not brake:
+            peak = max(peak, runout(plant, sim_t.final_state, runout_s).peak_displacement_m)
+        return sim_t, peak
+
+    def row_for(it: int, drive_v: np.ndarray, sim_t: SimResult, offset_n: float, fraction: float,
+                peak_m: float) -> dict[str, Any]:
+        tail_n = sim_t.force_n[n:]  # the run-out's force (empty without brake)
+        return history_entry(it, ref, offset_n, sim_t.force_n[:n], time.perf_counter() - t0, tolerance_n, fs,
+                             step_fraction=fraction, peak_voltage_v=float(np.max(np.abs(drive_v))),
+                             peak_displacement_m=peak_m,
+                             runout_peak_force_n=float(np.max(np.abs(tail_n))) if tail_n.size else None)
+
+    def notify(row: dict[str, Any], drive_v: np.ndarray) -> None:
+        if on_iteration is not None:
+            on_iteration(row, drive_v, plant.simulate(drive_v))
+
+    drive = np.zeros(n)
+    sim, peak = play(drive)
+    offset = best_offset_n(ref, sim.force_n[:n]) if optimise_offset else 0.0
+    history = [row_for(0, drive, sim, offset, 0.0, peak)]
     best = (history[0]["rmse_n"], 0, drive, offset)
-    if on_iteration is not None:
-        on_iteration(history[0], drive, sim)
+    notify(history[0], drive)
 
     bar = tqdm(range(1, iterations + 1), desc="twr", unit="it", disable=not progress, leave=False)
     for it in bar:
-        error = ref + offset - sim.force_n
-        step = gain * np.fft.irfft(h * np.fft.rfft(error), n=ref.size)
-        fraction, candidate, cand_sim = 1.0, None, None
+        target[:n] = ref + offset
+        error = target - sim.force_n
+        # the drive over the run-out is 0 V by definition: only the first n samples are corrected
+        step = gain * np.fft.irfft(h * np.fft.rfft(error), n=n_track)[:n]
+        fraction, candidate = 1.0, None
         trial = np.clip(drive + step, -v_max, v_max)
-        trial_sim = plant.simulate(trial)
-        if np.max(np.abs(trial_sim.displacement_m)) <= stroke:
-            candidate, cand_sim = trial, trial_sim
+        trial_sim, trial_peak = play(trial)
+        if trial_peak <= stroke:
+            candidate = (trial, trial_sim, trial_peak)
         else:
             # Largest fraction of the correction that keeps the stroke (0 is feasible: the current drive).
             lo, hi = 0.0, 1.0
             for _ in range(bisection_steps):
                 mid = 0.5 * (lo + hi)
                 trial = np.clip(drive + mid * step, -v_max, v_max)
-                trial_sim = plant.simulate(trial)
-                if np.max(np.abs(trial_sim.displacement_m)) <= stroke:
-                    lo, candidate, cand_sim = mid, trial, trial_sim
+                trial_sim, trial_peak = play(trial)
+                if trial_peak <= stroke:
+                    lo, candidate = mid, (trial, trial_sim, trial_peak)
                 else:
                     hi = mid
             fraction = lo
             if candidate is None:
-                candidate, cand_sim = drive, sim
-        drive, sim = candidate, cand_sim
-        offset = best_offset_n(ref, sim.force_n) if optimise_offset else 0.0
-        row = history_entry(it, ref, offset, sim.force_n, time.perf_counter() - t0, tolerance_n, fs,
-                            step_fraction=fraction, peak_voltage_v=float(np.max(np.abs(drive))),
-                            peak_displacement_m=float(np.max(np.abs(sim.displacement_m))))
+                candidate = (drive, sim, peak)
+        drive, sim, peak = candidate
+        offset = best_offset_n(ref, sim.force_n[:n]) if optimise_offset else 0.0
+        row = row_for(it, drive, sim, offset, fraction, peak)
         history.append(row)
         if row["rmse_n"] < best[0]:
             best = (row["rmse_n"], it, drive, offset)
         bar.set_postfix(rmse_n=f"{row['rmse_n']:.2f}", best=f"{best[0]:.2f}")
-        if on_iteration is not None:
-            on_iteration(row, drive, sim)
+        notify(row, drive)
     bar.close()
 
     _, best_it, best_drive, best_off = best
-    final = model.simulate(best_drive)
+    final, final_runout = simulate_with_runout(model, best_drive, runout_s)
     return TWRSolution(drive_v=best_drive, offset_n=best_off, force_n=final.force_n,
                        displacement_m=final.displacement_m, history=history, best_iteration=best_it,
-                       inverse_params=inv.params)
+                       inverse_params=inv.params, runout=final_runout)
 
 
 def run(config: Config, progress: bool = False) -> RunResult:
@@ -278,7 +314,7 @@ def run(config: Config, progress: bool = False) -> RunResult:
         extra["rmse_ratio_to_optimal"] = sol.rmse_n / opt.rmse_n if opt.rmse_n > EXACT_RMSE_REL * ref_rms else None
     return RunResult(method="twr", reference=reference, offset_n=sol.offset_n, drive_v=sol.drive_v,
                      force_n=sol.force_n, displacement_m=sol.displacement_m, history=sol.history,
-                     wall_s=wall, best_iteration=sol.best_iteration, extra=extra)
+                     wall_s=wall, best_iteration=sol.best_iteration, extra=extra, runout=sol.runout)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -14,16 +14,25 @@
         assess by RMSE, keep the best drive, count unimproved iterations      (Fig. 11)
         checkpoint (weights, buffer, best drive, RNG states)
 
-Every drive that may be handed out is first made safe (:func:`make_safe`): clipped to +-v_max and, if
-its simulated displacement would leave +-stroke, scaled down until it does not.
+Every drive that may be handed out is first made safe (:func:`shaker_env.limits.make_safe`): clipped
+to +-v_max, made to end at rest (the smallest correction of its last ``pad_samples`` samples, the
+reference's zero padding, that leaves the state zero after the last sample, so stopping the drive
+file there gives no kick) and, if its simulated displacement (during the drive or its run-out at
+0 V) would leave +-stroke, scaled down until it does not. Every drive the trainer assesses therefore
+satisfies the constrained optimum's constraints (:mod:`baselines.optimal`), which stays a bound.
 
 The refinement is a gradient (steepest-descent) ILC update ``u <- P(u - gamma (G^T e + rho D^T s))``
 with Nesterov momentum carried across iterations: ``e`` is the force error of the trial (the plant's
 response), ``G^T`` and ``D^T`` the adjoints of the linear model's voltage-to-force and
 voltage-to-displacement convolutions (``lfilter`` on the time-reversed signal), ``s`` the
 displacement beyond the stroke shifted by augmented-Lagrangian multipliers (so the stroke limit
-holds exactly at convergence) and ``P`` the clip to +-v_max. It converges to the constrained optimum
-of the model; its drive joins the buffer, so the network keeps learning the inverse from good data.
+holds exactly at convergence) and ``P`` the clip to +-v_max. Each trial plays the drive followed by
+a run-out of 0 V (``RUNOUT_S``: until the free response has decayed, 2 s for the APS 400) whose force
+is an equality constraint with target zero, again with augmented-Lagrangian multipliers, so the
+descent itself brakes the mass within the reference's zero padding and converges to the optimum
+that ends at rest (the one :mod:`baselines.optimal` solves); the final correction of
+:func:`shaker_env.limits.brake` is then tiny. Its drive joins the buffer, so the network keeps
+learning the inverse from good data.
 """
 
 from __future__ import annotations
@@ -42,12 +51,16 @@ from ilc_trainer.buffer import VoltageBuffer, initial_voltages
 from ilc_trainer.config import Config, ConfigError
 from ilc_trainer.network import InverseMLP, train_rprop
 from ilc_trainer.outputs import RunResult
+from shaker_env.limits import SafeDrive, make_safe, runout_samples
 from shaker_env.metrics import best_offset_n, evaluate, rmse
-from shaker_env.model import ShakerModel
+from shaker_env.model import ShakerModel, SimResult
 from shaker_env.observation import ObservationSpec
 
-#: displacement kept below this share of the stroke by :func:`make_safe` (rounding headroom)
-SAFE_STROKE_SHARE = 0.999
+#: run-out (0 V after the drive) the refinement brakes over and the safety check covers, s
+#: (None: until the free response has decayed, :func:`shaker_env.limits.default_runout_s`)
+RUNOUT_S: float | None = None
+#: braking window when the reference has no zero padding, s
+BRAKE_WINDOW_S = 0.5
 
 
 # -- the pieces --------------------------------------------------------------------------------------
@@ -104,26 +117,6 @@ def rollout(net: InverseMLP, spec: ObservationSpec, model: ShakerModel, referenc
     return Rollout(offsets, drive, f_hist[:, m:].astype(float), disp)
 
 
-def make_safe(model: ShakerModel, drive_v: np.ndarray, v_max: float) -> tuple[np.ndarray, Any, float]:
-    """Clip to +-v_max and, if the stroke would be exceeded, scale the drive down until it is not.
-
-    Returns ``(drive_v, SimResult, scale)``; ``scale`` is 1 when nothing had to change. Within the
-    stroke the model is linear, so scaling the drive scales the displacement.
-    """
-    drive = np.clip(np.asarray(drive_v, dtype=float), -v_max, v_max)
-    limit = SAFE_STROKE_SHARE * model.params.stroke_m
-    scale = 1.0
-    sim = model.simulate(drive)
-    for _ in range(20):
-        peak = float(np.max(np.abs(sim.displacement_m)))
-        if peak <= limit:
-            return drive, sim, scale
-        factor = 0.999 * limit / peak
-        drive, scale = drive * factor, scale * factor
-        sim = model.simulate(drive)
-    raise RuntimeError("make_safe: could not bring the drive within the stroke")
-
-
 def _lipschitz(b: np.ndarray, a: np.ndarray) -> float:
     """``max |H(e^jw)|^2``: the largest eigenvalue of ``G^T G`` for the convolution ``G`` of ``(b, a)``."""
     _, h = signal.freqz(b, a, worN=1 << 15)
@@ -141,7 +134,9 @@ class RefineState:
     drive_v: np.ndarray
     extrapolated_v: np.ndarray
     momentum_t: float = 1.0
-    multipliers: np.ndarray | None = None  # stroke-constraint multipliers (scaled, in m), one per sample
+    #: augmented-Lagrangian multipliers: the stroke's (scaled, in m) over drive and run-out, then the
+    #: run-out force's (N), see :func:`refine`
+    multipliers: np.ndarray | None = None
     steps_done: int = 0
 
     @classmethod
@@ -153,21 +148,30 @@ class RefineState:
 
 def refine(model: ShakerModel, reference_n: np.ndarray, start: RefineState, *, offset_n: float,
            fit_offset: bool, v_max: float, steps: int, stroke_margin: float = 0.005,
-           stroke_weight: float = 4.0, dual_every: int = 50) -> tuple[RefineState, float]:
+           stroke_weight: float = 4.0, dual_every: int = 50,
+           runout_s: float | None = RUNOUT_S) -> tuple[RefineState, float]:
     """Gradient-ILC trials on the model: minimise ``||F(V) - F_ref - b||^2`` over ``|V| <= v_max``,
-    ``|x(V)| <= (1 - stroke_margin) * stroke``.
+    ``|x(V)| <= (1 - stroke_margin) * stroke`` (drive and run-out) and ``F_runout(V) = 0``.
 
-    Each trial simulates the plant (``model.simulate``) and steps along the adjoint of the linear
-    model (``lfilter`` on the time-reversed error) with Nesterov momentum (FISTA), then clips to
+    Each trial simulates the plant (``model.simulate``) on the drive followed by ``runout_s`` of 0 V
+    (default: until the free response has decayed) and steps along the adjoint of the linear model
+    (``lfilter`` on the time-reversed error over drive and run-out; the gradient is its first ``n``
+    samples, the run-out's drive being fixed at 0 V) with Nesterov momentum (FISTA), then clips to
     +-v_max. The stroke is an augmented-Lagrangian term: the displacement ``x`` shifted by the
     multipliers ``u`` is pushed back into the limits with curvature ``stroke_weight`` x the force
     term's, and every ``dual_every`` trials ``u <- excess(x + u)`` (the method of multipliers), so at
-    convergence the limit holds exactly instead of being exceeded as with a plain penalty.
-    ``fit_offset`` re-estimates ``b`` by least squares at each trial (jointly optimal in ``(V, b)``);
-    otherwise ``b`` is ``offset_n``. Returns the new state and the offset; the drive still has to go
-    through :func:`make_safe`.
+    convergence the limit holds exactly instead of being exceeded as with a plain penalty. The
+    run-out force ``F_r`` is an equality constraint (target zero) in the same way: the error over
+    the run-out is ``F_r + w`` and ``w <- w + F_r`` every ``dual_every`` trials, so the descent
+    brakes the mass before the drive ends and converges to the optimum that ends at rest.
+    ``fit_offset`` re-estimates ``b`` by least squares at each trial (jointly optimal in ``(V, b)``;
+    ``b`` shifts the reference, not the run-out's zero target); otherwise ``b`` is ``offset_n``.
+    Returns the new state and the offset; the drive still has to go through
+    :func:`shaker_env.limits.make_safe`.
     """
     ref = np.asarray(reference_n, dtype=float)
+    n = ref.size
+    tail = np.zeros(runout_samples(model, runout_s))
     b_f, a_f = model.transfer_function("force")
     b_x, a_x = model.transfer_function("displacement")
     lip_f, lip_x = _lipschitz(b_f, a_f), _lipschitz(b_x, a_x)
@@ -181,26 +185,52 @@ def refine(model: ShakerModel, reference_n: np.ndarray, start: RefineState, *, o
     def excess(x: np.ndarray) -> np.ndarray:
         return x - np.clip(x, -limit, limit)
 
+    def play(drive: np.ndarray) -> SimResult:
+        return model.simulate(np.concatenate([drive, tail]))
+
     u, y, t = start.drive_v.copy(), start.extrapolated_v.copy(), float(start.momentum_t)
-    mult = np.zeros_like(u) if start.multipliers is None else start.multipliers.copy()
+    n_all, n_tail = n + tail.size, tail.size
+    # Multipliers, packed in one array: the stroke's, one per sample of drive and run-out, then the
+    # run-out force's (a state from another horizon is padded with zeros).
+    mult, tail_mult = np.zeros(n_all), np.zeros(n_tail)
+    if start.multipliers is not None:
+        packed = start.multipliers
+        k = min(packed.size, n_all)
+        mult[:k] = packed[:k]
+        if packed.size == n_all + n_tail:
+            tail_mult[:] = packed[n_all:]
     done = int(start.steps_done)
     offset = float(offset_n)
     for _ in range(steps):
-        sim = model.simulate(y)
+        sim = play(y)
         if fit_offset:
-            offset = best_offset_n(ref, sim.force_n)
-        err = sim.force_n - ref - offset
+            offset = best_offset_n(ref, sim.force_n[:n])
+        err = sim.force_n.copy()
+        err[:n] -= ref + offset
+        err[n:] += tail_mult  # the run-out force is held at zero by its multipliers
         grad = adjoint(b_f, a_f, err) + rho * adjoint(b_x, a_x, excess(sim.displacement_m + mult))
-        u_next = np.clip(y - step * grad, -v_max, v_max)
+        u_next = np.clip(y - step * grad[:n], -v_max, v_max)
         t_next = 0.5 * (1.0 + np.sqrt(1.0 + 4.0 * t * t))
         y = u_next + ((t - 1.0) / t_next) * (u_next - u)
         u, t = u_next, t_next
         done += 1
         if done % dual_every == 0:
-            mult = excess(model.simulate(u).displacement_m + mult)
+            at_u = play(u)
+            mult = excess(at_u.displacement_m + mult)
+            tail_mult = tail_mult + at_u.force_n[n:]
     if fit_offset and steps:
         offset = best_offset_n(ref, model.simulate(u).force_n)
-    return RefineState(u, y, t, mult, done), offset
+    return RefineState(u, y, t, np.concatenate([mult, tail_mult]), done), offset
+
+
+def brake_window(pad_samples: int, n_samples: int, fs_hz: float) -> int:
+    """Samples at the end of the drive that may change to make it end at rest.
+
+    The reference's trailing zero padding (``pad_samples``) where it has one, else the last
+    :data:`BRAKE_WINDOW_S`; never more than the whole drive.
+    """
+    window = int(pad_samples) if pad_samples > 0 else int(round(BRAKE_WINDOW_S * fs_hz))
+    return min(window, int(n_samples))
 
 
 def draw_offsets(center_n: float, p: int, range_n: float, rng: np.random.Generator) -> np.ndarray:
@@ -293,6 +323,11 @@ def run(
     v_max = spec.v_max
     tol = config.tolerance_n
     fs = reference.fs_hz
+    least_squares = ilc.offset_mode == "least_squares"
+    brake_samples = brake_window(reference.pad_samples, ref.size, fs)
+
+    def safe(drive_v: np.ndarray) -> SafeDrive:
+        return make_safe(linear, drive_v, v_max, brake_samples=brake_samples, runout_s=RUNOUT_S)
 
     state = initial_state(config)
     if resume:
@@ -341,34 +376,34 @@ def run(
             roll = rollout(state.net, spec, model, ref, offsets)
             candidates = []
             for k in range(offsets.size):
-                drive_k, sim_k, scale_k = make_safe(linear, roll.drive_v[k], v_max)
-                off_k = best_offset_n(ref, sim_k.force_n) if ilc.offset_mode == "least_squares" else float(offsets[k])
-                candidates.append((rmse(ref + off_k, sim_k.force_n), k, off_k, drive_k, scale_k))
-            ann_rmse, _, ann_offset, ann_drive, ann_scale = min(candidates, key=lambda c: c[0])
+                safe_k = safe(roll.drive_v[k])
+                off_k = best_offset_n(ref, safe_k.sim.force_n) if least_squares else float(offsets[k])
+                candidates.append((rmse(ref + off_k, safe_k.sim.force_n), k, off_k, safe_k))
+            ann_rmse, _, ann_offset, ann_safe = min(candidates, key=lambda c: c[0])
 
             # 3. Beyond the paper: gradient-ILC trials, continuing from where the last ones left off
             #    unless the network now beats the best drive (then they restart at its drive).
-            drive, offset, source = ann_drive, ann_offset, "network"
+            chosen, offset, source = ann_safe, ann_offset, "network"
             if ilc.refine_steps > 0:
                 if state.refine_state is None or ann_rmse < state.best_rmse_n:
-                    state.refine_state, start_offset = RefineState.start(ann_drive), ann_offset
+                    state.refine_state, start_offset = RefineState.start(ann_safe.drive_v), ann_offset
                 else:
                     start_offset = state.best_offset_n
                 state.refine_state, offset = refine(
                     linear, ref, state.refine_state, offset_n=start_offset,
-                    fit_offset=ilc.offset_mode == "least_squares", v_max=v_max, steps=ilc.refine_steps,
+                    fit_offset=least_squares, v_max=v_max, steps=ilc.refine_steps,
                     stroke_margin=ilc.refine_stroke_margin, stroke_weight=ilc.refine_stroke_weight,
-                    dual_every=ilc.refine_dual_every)
-                drive, source = state.refine_state.drive_v, "refined"
-            drive, sim, scale = make_safe(linear, drive, v_max)
-            if ilc.offset_mode == "least_squares":
-                offset = best_offset_n(ref, sim.force_n)
-            metrics = evaluate(ref + offset, sim.force_n, tolerance_n=tol, fs_hz=fs)
-            if source == "refined" and metrics["rmse_n"] > ann_rmse:
+                    dual_every=ilc.refine_dual_every, runout_s=RUNOUT_S)
+                refined = safe(state.refine_state.drive_v)
+                if least_squares:
+                    offset = best_offset_n(ref, refined.sim.force_n)
                 # The refinement never hands out something worse than the network's own drive.
-                drive, offset, source = ann_drive, ann_offset, "network"
-                sim = linear.simulate(drive)
-                metrics = evaluate(ref + offset, sim.force_n, tolerance_n=tol, fs_hz=fs)
+                if rmse(ref + offset, refined.sim.force_n) <= ann_rmse:
+                    chosen, source = refined, "refined"
+                else:
+                    offset = ann_offset
+            drive, sim = chosen.drive_v, chosen.sim
+            metrics = evaluate(ref + offset, sim.force_n, tolerance_n=tol, fs_hz=fs)
 
             # 4. Append the samples within the tolerance to the training buffer (Fig. 10, OPR).
             within = np.abs(sim.force_n - ref - offset) < tol
@@ -392,8 +427,9 @@ def run(
                 "ann_rmse_n": float(ann_rmse),
                 "ann_offset_n": float(ann_offset),
                 "source": source,
-                "safety_scale": float(scale if source == "refined" else ann_scale),
-                "peak_displacement_m": float(np.max(np.abs(sim.displacement_m))),
+                "safety_scale": float(chosen.scale),
+                "peak_displacement_m": chosen.peak_displacement_m,
+                "runout_peak_force_n": chosen.runout.peak_force_n,
                 "epochs": int(report.epochs),
                 "train_stop": report.stop_reason,
                 "train_loss": report.train_mse_v2,
@@ -430,7 +466,9 @@ def build_result(config: Config, state: TrainerState, model: ShakerModel, refere
 
     if state.best_drive_v is None:
         raise RuntimeError("no iteration ran: nothing to hand out")
-    drive, sim, scale = make_safe(model, state.best_drive_v, spec.v_max)
+    safe = make_safe(model, state.best_drive_v, spec.v_max,
+                     brake_samples=brake_window(reference.pad_samples, state.best_drive_v.size, reference.fs_hz),
+                     runout_s=RUNOUT_S)
     extra = {
         "v_max": spec.v_max,
         "stroke_m": model.params.stroke_m,
@@ -438,9 +476,10 @@ def build_result(config: Config, state: TrainerState, model: ShakerModel, refere
         "stop_reason": state.stop_reason,
         "n_inputs": spec.size,
         "hidden": config.ilc.hidden,
-        "final_safety_scale": scale,
+        "final_safety_scale": safe.scale,
     }
     extra.update(convergence_slopes(state.history))
-    return RunResult(method="ilc", reference=reference, offset_n=state.best_offset_n, drive_v=drive,
-                     force_n=sim.force_n, displacement_m=sim.displacement_m, history=state.history,
-                     wall_s=state.elapsed_s, best_iteration=state.best_iteration, extra=extra)
+    return RunResult(method="ilc", reference=reference, offset_n=state.best_offset_n, drive_v=safe.drive_v,
+                     force_n=safe.sim.force_n, displacement_m=safe.sim.displacement_m, history=state.history,
+                     wall_s=state.elapsed_s, best_iteration=state.best_iteration, extra=extra,
+                     runout=safe.runout)

@@ -15,6 +15,7 @@ import numpy as np
 import yaml
 
 from shaker_env.io import atomic_write_csv, atomic_write_json, atomic_write_text
+from shaker_env.limits import Runout
 from shaker_env.metrics import evaluate, scalar_metrics
 from shaker_env.references import Reference
 
@@ -35,6 +36,9 @@ class RunResult:
         wall_s: wall time of the whole method, s.
         best_iteration: iteration that produced ``drive_v`` (0 for one-shot methods).
         extra: method-specific scalars for metrics.json (certificates, budgets, ...).
+        runout: the free response after the drive ends and the DAQ holds 0 V
+            (:func:`shaker_env.limits.make_safe`); every method sets it, so ``metrics.json`` says what
+            stopping the drive file at its end does.
     """
 
     method: str
@@ -47,6 +51,7 @@ class RunResult:
     wall_s: float = 0.0
     best_iteration: int = 0
     extra: dict[str, Any] = field(default_factory=dict)
+    runout: Runout | None = None
 
     @property
     def compared_reference_n(self) -> np.ndarray:
@@ -59,9 +64,17 @@ class RunResult:
         return self.reference.t_s
 
     def metrics(self, tolerance_n: float = 10.0) -> dict[str, Any]:
-        """All metrics of :func:`shaker_env.metrics.evaluate` plus peaks (arrays included)."""
+        """All metrics of :func:`shaker_env.metrics.evaluate` plus peaks (arrays included).
+
+        With a ``runout``, ``peak_displacement_m`` covers the drive and its run-out, and the run-out's
+        :meth:`~shaker_env.limits.Runout.summary` (``runout_peak_force_n``, ``runout_peak_displacement_m``,
+        ``end_displacement_m``, ...) is added.
+        """
         m = evaluate(self.compared_reference_n, self.force_n, tolerance_n=tolerance_n, fs_hz=self.reference.fs_hz)
         m["peak_displacement_m"] = float(np.max(np.abs(self.displacement_m)))
+        if self.runout is not None:
+            m["peak_displacement_m"] = max(m["peak_displacement_m"], self.runout.peak_displacement_m)
+            m.update(self.runout.summary())
         m["peak_voltage_v"] = float(np.max(np.abs(self.drive_v)))
         m["reference_rms_n"] = float(np.sqrt(np.mean(self.compared_reference_n**2)))
         return m

@@ -2,10 +2,11 @@
 
 import numpy as np
 import pytest
-from scipy import optimize, signal
+from scipy import linalg, optimize, signal
 
 from baselines.optimal import solve_optimal
 from baselines.twr import twr_solve
+from shaker_env.limits import brake, simulate_with_runout
 from shaker_env.model import ShakerModel
 
 
@@ -66,14 +67,34 @@ def test_certificate_primal_dual_agree(demanding):
     assert cert["primal_objective_n2"] == pytest.approx(sse(ref, sol.force_n, sol.offset_n), rel=1e-5)
 
 
+def test_drive_ends_at_rest(model, demanding):
+    """The terminal constraint: the state after the last sample is zero, so stopping the drive gives no kick."""
+    ref, sol = demanding
+    np.testing.assert_allclose(sol.runout.start_state, 0.0, atol=1e-8)
+    assert sol.runout.duration_s >= 1.0
+    assert sol.runout.peak_force_n < 1e-3  # 0 V after the drive: the structure feels nothing
+    # independently: the handed-out drive followed by 2 s of 0 V
+    sim = model.simulate(np.concatenate([sol.drive_v, np.zeros(2000)]))
+    assert np.max(np.abs(sim.force_n[ref.size:])) < 1e-3
+    assert np.max(np.abs(sim.displacement_m[ref.size:])) < 1e-9
+    assert sol.certificate["end_at_rest"] is True
+    # without the constraint the optimum parks the mass off centre, so the test above is not vacuous;
+    # the relaxation can only have a lower error
+    free = solve_optimal(model, ref, end_at_rest=False)
+    assert free.runout.peak_force_n > 10.0
+    assert free.rmse_n <= sol.rmse_n * (1 + 1e-9)
+
+
 def test_no_feasible_perturbation_does_better(model, demanding):
-    """Convex combinations with other feasible drives (zero, TWR's) stay feasible and never cost less."""
+    """Convex combinations with other feasible drives (zero, TWR's made to end at rest) never cost less."""
     ref, sol = demanding
     best = sse(ref, sol.force_n, sol.offset_n)
     twr = twr_solve(model, ref, iterations=8)
     assert np.max(np.abs(twr.displacement_m)) <= model.params.stroke_m
     assert sol.rmse_n <= twr.rmse_n
-    for other in (np.zeros_like(ref), twr.drive_v):
+    twr_at_rest = brake(model, twr.drive_v, 300)  # feasible for the QP: at rest after the last sample
+    assert simulate_with_runout(model, twr_at_rest)[1].peak_force_n < 1e-6
+    for other in (np.zeros_like(ref), twr_at_rest):
         for t in (1e-3, 0.1, 0.5, 1.0):
             drive = (1 - t) * sol.drive_v + t * other
             sim = model.simulate(drive)
@@ -87,7 +108,7 @@ def test_matches_independent_bounded_least_squares(model):
     n = 400
     t = np.arange(n) / model.fs_hz
     ref = np.pad(400 * np.sin(2 * np.pi * 15 * t) * np.hanning(n), 60)
-    sol = solve_optimal(model, ref)
+    sol = solve_optimal(model, ref, end_at_rest=False)
     assert np.max(np.abs(sol.displacement_m)) < 0.5 * model.params.stroke_m
     assert np.max(np.abs(sol.drive_v)) == pytest.approx(model.params.v_limit_v, abs=1e-6)
 
@@ -103,8 +124,35 @@ def test_matches_independent_bounded_least_squares(model):
     np.testing.assert_allclose(sol.drive_v, ls.x[:-1], atol=1e-2)
 
 
+def test_terminal_constraint_matches_independent_equality_least_squares(model):
+    """Bounds inactive: the at-rest optimum is least squares on the null space of the end-state map."""
+    n = 300
+    t = np.arange(n) / model.fs_hz
+    ref = np.pad(80 * np.sin(2 * np.pi * 6 * t) * np.hanning(n) + 15 * np.sin(2 * np.pi * 1.5 * t), 60)
+    sol = solve_optimal(model, ref)
+    assert np.max(np.abs(sol.drive_v)) < 0.9 * model.params.v_limit_v
+    assert np.max(np.abs(sol.displacement_m)) < 0.9 * model.params.stroke_m
+
+    m = ref.size
+    h = model.impulse_response(m)
+    g = np.array([np.concatenate([np.zeros(j), h[: m - j]]) for j in range(m)]).T
+    # end state [x, v, a] after the last sample from a unit drive sample j: the responses at lag m-1-j
+    lag = m - 1 - np.arange(m)
+    end = np.stack([model.impulse_response(m, "displacement")[lag], model.impulse_response(m, "velocity")[lag],
+                    h[lag] / model.params.moving_mass_kg])
+    basis = linalg.null_space(end)  # drives that end at rest
+    a = np.column_stack([g @ basis, -np.ones(m)])
+    coef, *_ = np.linalg.lstsq(a, ref, rcond=None)
+    sse_ls = float(np.sum((a @ coef - ref) ** 2))
+    assert sse(ref, sol.force_n, sol.offset_n) == pytest.approx(sse_ls, rel=1e-6)
+    # and it costs more than the unconstrained optimum
+    unconstrained, *_ = np.linalg.lstsq(np.column_stack([g, -np.ones(m)]), ref, rcond=None)
+    assert sse_ls > 1.001 * float(np.sum((np.column_stack([g, -np.ones(m)]) @ unconstrained - ref) ** 2))
+
+
 def test_reference_the_shaker_can_follow_gives_zero_error(model):
-    drive = np.pad(1.5 * band_limited(3000, 1.0, 15.0, seed=4), 300)
+    # a drive that ends at rest (the optimum's constraint), so its force is reachable exactly
+    drive = brake(model, np.pad(1.5 * band_limited(3000, 1.0, 15.0, seed=4), 300), 300)
     ref = model.simulate(drive).force_n
     assert np.sqrt(np.mean(ref**2)) > 10.0
     sol = solve_optimal(model, ref)
@@ -208,6 +256,10 @@ def test_cli_writes_a_run_directory_with_the_certificate(config_file, tmp_path, 
     np.testing.assert_allclose(force["simulated_n"], sim.force_n, rtol=1e-6, atol=1e-4)
     rmse = np.sqrt(np.mean((force["reference_n"] - force["simulated_n"]) ** 2))
     assert doc["rmse_n"] == pytest.approx(rmse, rel=1e-5)
+    # what stopping the drive file does: nothing (it ends at rest), as the written drive confirms
+    assert doc["runout_peak_force_n"] < 1e-3 and abs(doc["end_displacement_m"]) < 1e-9
+    tail = model.simulate(np.concatenate([drive["voltage_v"], np.zeros(1000)]))
+    assert np.max(np.abs(tail.force_n[drive.size:])) < 0.01  # drive.csv rounds the volts
     assert "RMSE" in capsys.readouterr().out
     assert (out / "run.rrd").stat().st_size > 0
 

@@ -96,3 +96,25 @@ def test_write_run_produces_the_report_with_real_figures(tmp_path: Path) -> None
     for png in re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text):
         assert (tmp_path / png).stat().st_size > 1000  # real PNGs, linked by relative path
     assert "convergence.png" in text
+
+
+def test_metrics_say_what_stopping_the_drive_does(tmp_path: Path) -> None:
+    """The run-out: metrics.json's peak displacement covers it, and its force and the end state are reported."""
+    from shaker_env.limits import make_safe
+
+    model = ShakerModel()
+    drive = np.zeros(2000)
+    drive[-60:] = 5.0  # a kick at the very end: the mass swings out after the drive
+    safe = make_safe(model, drive)
+    reference = Reference(force_n=np.zeros(drive.size), fs_hz=1000.0, pad_samples=0, removed_offset_n=0.0, meta={})
+    result = RunResult(method="twr", reference=reference, offset_n=0.0, drive_v=safe.drive_v,
+                       force_n=safe.sim.force_n, displacement_m=safe.sim.displacement_m,
+                       history=[{"iteration": 0, "rmse_n": 1.0, "opr_pct": 0.0}], runout=safe.runout)
+    doc = write_run(result, {"tolerance_n": 10.0}, tmp_path, figures=False)
+    played = model.simulate(np.concatenate([safe.drive_v, np.zeros(3000)]))
+    assert doc["peak_displacement_m"] == pytest.approx(np.max(np.abs(played.displacement_m)), rel=1e-6)
+    assert doc["peak_displacement_m"] > 2 * np.max(np.abs(safe.sim.displacement_m))
+    assert doc["runout_peak_force_n"] == pytest.approx(np.max(np.abs(played.force_n[drive.size:])), rel=1e-6)
+    assert doc["end_displacement_m"] == pytest.approx(played.displacement_m[drive.size - 1])
+    assert doc["runout_s"] == pytest.approx(2.0, abs=0.01)
+    assert json.loads((tmp_path / "metrics.json").read_text())["runout_peak_force_n"] == doc["runout_peak_force_n"]

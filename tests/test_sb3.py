@@ -73,6 +73,14 @@ def test_smoke_drive_honours_limits_and_metrics_match_it(smoke: dict) -> None:
     assert doc["rmse_n"] == pytest.approx(expected["rmse_n"], rel=1e-12)
     assert doc["stroke_fix"] in ("none", "scaled")
     assert (doc["drive_scale"] == 1.0) == (doc["stroke_fix"] == "none") == (not doc["stroke_violated"])
+    # report only: what stopping the agent's drive does, from the drive itself followed by 0 V
+    n = result.drive_v.size
+    played = ShakerModel(cfg.shaker_params(), fs_hz=cfg.reference.fs_hz).simulate(
+        np.concatenate([result.drive_v, np.zeros(round(doc["runout_s"] * cfg.reference.fs_hz))]))
+    assert np.max(np.abs(played.displacement_m)) <= cfg.shaker_params().stroke_m
+    assert doc["runout_peak_force_n"] == pytest.approx(np.max(np.abs(played.force_n[n:])), rel=1e-6, abs=1e-9)
+    assert doc["end_displacement_m"] == pytest.approx(played.displacement_m[n - 1], abs=1e-12)
+    assert doc["peak_displacement_m"] == pytest.approx(np.max(np.abs(played.displacement_m)), rel=1e-6)
 
 
 def test_saved_model_is_the_evaluated_one(smoke: dict) -> None:
@@ -116,22 +124,6 @@ def test_unknown_hyperparameter_is_a_config_error() -> None:
         sb3.effective_hyperparams("sac", 1000, {"learning_start": 10})
     with pytest.raises(ConfigError, match=r"sb3\.hyperparams\.seed: set by baselines\.sb3 itself"):  # the config's seed rules
         sb3.effective_hyperparams("td3", 1000, {"seed": 1})
-
-
-def test_within_stroke_scales_a_violating_drive_into_the_stroke() -> None:
-    model = ShakerModel(fs_hz=1000.0, stroke_mode="terminate")
-    t = np.arange(4000) / 1000.0
-    # a 2.2 Hz square wave at full drive excites the suspension resonance (~2.4 Hz) past +-8 cm
-    drive = 3.7 * np.sign(np.sin(2 * np.pi * 2.2 * t))
-    raw = model.simulate(drive)
-    assert raw.stroke_violated
-    scaled, sim, scale = sb3.within_stroke(model, drive)
-    assert 0 < scale < 1 and not sim.stroke_violated
-    np.testing.assert_allclose(scaled, drive * scale)
-    # the model is linear inside the stroke: the first scale step lands just inside it
-    assert np.max(np.abs(sim.displacement_m)) == pytest.approx(0.999 * model.params.stroke_m, rel=1e-6)
-    same, _, one = sb3.within_stroke(model, 0.01 * drive)
-    assert one == 1.0 and np.array_equal(same, 0.01 * drive)
 
 
 def test_file_reference_needs_a_training_generator(tmp_path: Path) -> None:

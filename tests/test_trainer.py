@@ -12,14 +12,14 @@ import yaml
 from scipy import signal
 
 from ilc_trainer import algorithm, checkpoint, cli
-from ilc_trainer.algorithm import RefineState, make_safe, refine, rollout
+from ilc_trainer.algorithm import RefineState, brake_window, refine, rollout
 from ilc_trainer.buffer import VoltageBuffer, initial_voltages
 from ilc_trainer.config import ConfigError, TrainConfig, load_config
 from ilc_trainer.network import InverseMLP, train_rprop
+from shaker_env.limits import brake, make_safe, simulate_with_runout
 from shaker_env.metrics import evaluate
 from shaker_env.model import ShakerModel
 from shaker_env.observation import ObservationSpec
-from shaker_env.params import ShakerParams
 
 ROOT = Path(__file__).resolve().parents[1]
 CI = ROOT / "configs" / "ci.yaml"
@@ -139,24 +139,17 @@ def test_rollout_matches_stepping_the_gymnasium_env() -> None:
     np.testing.assert_allclose(drive, roll.drive_v[0], atol=1e-4)
 
 
-def test_make_safe_scales_a_drive_that_would_leave_the_stroke() -> None:
-    model = ShakerModel(ShakerParams(stroke_m=0.01))
-    drive = np.concatenate([np.linspace(0, 5, 1000), np.full(2000, 5.0)])  # ~4.7 cm static displacement
-    assert np.max(np.abs(model.simulate(drive).displacement_m)) > 0.01
-    safe, sim, scale = make_safe(model, drive, v_max=5.0)
-    assert 0 < scale < 1
-    np.testing.assert_allclose(safe, scale * drive)
-    assert np.max(np.abs(sim.displacement_m)) <= 0.01
-    within = np.full(100, 0.1)
-    same, _, one = make_safe(model, within, v_max=5.0)
-    assert one == 1.0 and np.array_equal(same, within)
-    clipped, _, _ = make_safe(ShakerModel(), np.array([7.0, -9.0, 1.0]), v_max=3.7)
-    np.testing.assert_array_equal(clipped, [3.7, -3.7, 1.0])
+def test_brake_window_is_the_padding_or_half_a_second() -> None:
+    assert brake_window(500, 21000, 1000.0) == 500
+    assert brake_window(0, 21000, 1000.0) == 500
+    assert brake_window(0, 21000, 200.0) == 100
+    assert brake_window(800, 300, 1000.0) == 300
 
 
 def test_refine_recovers_the_drive_of_a_reachable_reference() -> None:
     model = ShakerModel()
-    v_true = np.pad(2.0 * _band_noise(2000, 5) / np.max(np.abs(_band_noise(2000, 5))), 300)
+    # a drive that ends at rest, so its force is reachable under the run-out's zero-force constraint
+    v_true = brake(model, np.pad(2.0 * _band_noise(2000, 5) / np.max(np.abs(_band_noise(2000, 5))), 300), 300)
     ref = model.simulate(v_true).force_n + 3.0  # reachable up to the offset b = -3 N
     rms = np.sqrt(np.mean(ref**2))
     state, offset = refine(model, ref, RefineState.start(np.zeros(ref.size)), offset_n=0.0, fit_offset=True,
@@ -164,6 +157,7 @@ def test_refine_recovers_the_drive_of_a_reachable_reference() -> None:
     err = model.simulate(state.drive_v).force_n - ref - offset
     assert np.sqrt(np.mean(err**2)) < 1e-3 * rms
     assert offset == pytest.approx(-3.0, abs=0.05)
+    assert simulate_with_runout(model, state.drive_v)[1].peak_force_n < 1e-3 * np.max(np.abs(ref))
     # continuing from the saved state keeps improving (momentum carried over)
     more, offset2 = refine(model, ref, state, offset_n=offset, fit_offset=True, v_max=5.0, steps=300)
     err2 = model.simulate(more.drive_v).force_n - ref - offset2
@@ -181,12 +175,28 @@ def test_refine_meets_the_stroke_limit_exactly_where_it_binds() -> None:
     assert np.max(np.abs(state.drive_v)) <= 5.0
     raw_peak = np.max(np.abs(model.simulate(state.drive_v).displacement_m))
     assert 0.95 * 0.08 < raw_peak < 1.005 * 0.08  # the multipliers hold the limit (a plain penalty overshoots ~10 %)
-    _, sim, scale = make_safe(model, state.drive_v, 5.0)
-    assert scale > 0.99 and np.max(np.abs(sim.displacement_m)) <= 0.08
+    safe = make_safe(model, state.drive_v, 5.0, brake_samples=500)
+    sim = safe.sim
+    assert safe.scale > 0.99 and safe.peak_displacement_m <= 0.08
     optimal = pytest.importorskip("baselines.optimal")
     best = optimal.solve_optimal(model, ref, v_max_v=5.0)
     rmse = np.sqrt(np.mean((sim.force_n - ref - algorithm.best_offset_n(ref, sim.force_n)) ** 2))
-    assert rmse < 1.1 * best.rmse_n
+    assert best.rmse_n * (1 - 1e-6) <= rmse < 1.1 * best.rmse_n  # the optimum (at rest) is a bound
+
+
+def test_refine_brakes_the_mass_before_the_drive_ends() -> None:
+    """Without the run-out the descent leaves the mass off centre; with it the drive ends (nearly) at rest."""
+    model = ShakerModel()
+    t = np.arange(3000) / 1000.0
+    # a slow, skewed sway (beyond the voltage limit): the cheapest drive leaves the mass off centre
+    ref = np.pad(150.0 * np.sin(2 * np.pi * 1.0 * t) ** 3 * np.hanning(t.size), (100, 300))
+    kwargs = dict(offset_n=0.0, fit_offset=True, v_max=5.0, steps=400)
+    free, _ = refine(model, ref, RefineState.start(np.zeros(ref.size)), runout_s=0.0, **kwargs)
+    braked, _ = refine(model, ref, RefineState.start(np.zeros(ref.size)), **kwargs)
+    kick_free = simulate_with_runout(model, free.drive_v)[1].peak_force_n
+    kick = simulate_with_runout(model, braked.drive_v)[1].peak_force_n
+    assert kick_free > 50.0
+    assert kick < 0.1 * kick_free
 
 
 # -- whole runs on ci.yaml ---------------------------------------------------------------------------
@@ -221,6 +231,28 @@ def test_handed_out_drive_respects_the_voltage_and_the_stroke(ci_run: tuple) -> 
     assert np.max(np.abs(sim.displacement_m)) <= cfg.shaker_params().stroke_m
     assert doc["peak_displacement_m"] == pytest.approx(np.max(np.abs(sim.displacement_m)), rel=1e-6)
     np.testing.assert_allclose(np.diff(drive["t_s"]), 1e-3, rtol=1e-6)
+
+
+def test_handed_out_drive_is_safe_to_stop(ci_run: tuple) -> None:
+    """Stopping drive.csv at its end (0 V from then on) leaves the shaker at rest: no kick on the structure."""
+    out, doc = ci_run
+    cfg = load_config(CI)
+    volts = _csv(out / "drive.csv")["voltage_v"]
+    played = cfg.build_model().simulate(np.concatenate([volts, np.zeros(3000)]))
+    assert np.max(np.abs(played.force_n[volts.size:])) < 0.5  # the paper-style drive handed out 117 N here
+    assert np.max(np.abs(played.displacement_m)) <= cfg.shaker_params().stroke_m
+    assert doc["runout_peak_force_n"] < 1e-3
+    assert abs(doc["end_displacement_m"]) < 1e-6 and abs(doc["end_velocity_m_s"]) < 1e-5
+    assert doc["runout_s"] >= 1.0
+    assert all(row["runout_peak_force_n"] < 1e-3 for row in doc["history"])
+
+
+def test_the_optimum_bounds_the_trainer(ci_run: tuple) -> None:
+    optimal = pytest.importorskip("baselines.optimal")
+    _, doc = ci_run
+    cfg = load_config(CI)
+    best = optimal.solve_optimal(cfg.build_model(), cfg.build_reference().force_n)
+    assert doc["rmse_n"] >= best.rmse_n * (1 - 1e-6)
 
 
 def test_metrics_json_matches_the_csv_files(ci_run: tuple) -> None:

@@ -6,6 +6,7 @@ from scipy import signal
 
 from baselines.optimal import solve_optimal
 from baselines.twr import PERTURBED_FIELDS, perturbed_params, regularised_inverse, twr_solve
+from shaker_env.limits import simulate_with_runout
 from shaker_env.model import ShakerModel
 
 
@@ -81,7 +82,8 @@ def test_every_iterate_honours_both_limits_and_the_best_is_returned(model):
     assert len(drives) == 11
     for drive in drives:
         assert np.max(np.abs(drive)) <= 4.0
-        assert np.max(np.abs(model.simulate(drive).displacement_m)) <= model.params.stroke_m
+        sim, tail = simulate_with_runout(model, drive)  # the stroke check covers the run-out
+        assert max(np.max(np.abs(sim.displacement_m)), tail.peak_displacement_m) <= model.params.stroke_m
     # the stroke did bind, so the scale-back was exercised
     assert min(row["step_fraction"] for row in sol.history[1:]) < 1.0
     rmse = [row["rmse_n"] for row in sol.history]
@@ -89,6 +91,25 @@ def test_every_iterate_honours_both_limits_and_the_best_is_returned(model):
     np.testing.assert_array_equal(sol.drive_v, drives[sol.best_iteration])
     # and the optimum (same voltage bound) is never beaten
     assert solve_optimal(model, ref, v_max_v=4.0).rmse_n <= sol.rmse_n
+
+
+def test_tracking_the_runout_brakes_the_mass(model):
+    """configs/ci.yaml's bouncing: classic TWR's drive ends with the mass 2 cm out and moving."""
+    from pathlib import Path
+
+    from ilc_trainer.config import load_config
+
+    ref = load_config(Path(__file__).resolve().parents[1] / "configs" / "ci.yaml").build_reference().force_n
+    classic = twr_solve(model, ref, iterations=20, brake=False)
+    braking = twr_solve(model, ref, iterations=20)
+    assert classic.runout.peak_force_n > 50.0
+    assert braking.runout.peak_force_n < 0.1 * classic.runout.peak_force_n
+    # the run-out reported in the rows is the free response of each iterate's drive
+    assert braking.history[braking.best_iteration]["runout_peak_force_n"] == pytest.approx(
+        braking.runout.peak_force_n, rel=1e-6)
+    assert classic.history[0]["runout_peak_force_n"] is None  # not tracked, only checked
+    # the optimum (which ends at rest) is still the bound
+    assert solve_optimal(model, ref).rmse_n <= braking.rmse_n
 
 
 def test_offset_is_the_mean_error_or_zero(model, feasible_reference):
@@ -146,6 +167,7 @@ def test_cli_writes_history_and_ratio_to_the_optimum(tmp_path, monkeypatch, caps
     assert doc["rmse_n"] == pytest.approx(min(row["rmse_n"] for row in doc["history"]), rel=1e-9)
     assert doc["rmse_ratio_to_optimal"] >= 1.0
     assert doc["model_error_pct"] == 0.0
+    assert {"runout_peak_force_n", "runout_peak_displacement_m", "end_displacement_m"} <= set(doc)
     assert "x optimum" in capsys.readouterr().out
     assert (out / "run.rrd").stat().st_size > 0  # every iteration went to the shared Rerun logger
 
