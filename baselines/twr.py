@@ -294,7 +294,7 @@ def run(config: Config, progress: bool = False) -> RunResult:
         sol = twr_solve(model, reference.force_n, iterations=tw.iterations, gain=tw.gain,
                         regularisation=tw.regularisation, f_min_hz=tw.f_min_hz, f_max_hz=tw.f_max_hz,
                         v_max_v=v_max, inverse_model=inverse, optimise_offset=tw.optimise_offset,
-                        tolerance_n=config.tolerance_n, progress=progress,
+                        tolerance_n=config.tolerance_n, progress=progress, brake=tw.brake, runout_s=tw.runout_s,
                         on_iteration=on_iteration if log.rec is not None else None)
     wall = time.perf_counter() - t0
     extra: dict[str, Any] = {
@@ -307,7 +307,8 @@ def run(config: Config, progress: bool = False) -> RunResult:
         from baselines.optimal import solve_optimal
 
         opt = solve_optimal(model, reference.force_n, v_max_v=config.optimal.v_max,
-                            optimise_offset=config.optimal.optimise_offset, tolerance=config.optimal.tolerance)
+                            optimise_offset=config.optimal.optimise_offset, tolerance=config.optimal.tolerance,
+                            end_at_rest=config.optimal.end_at_rest)
         extra["optimal_rmse_n"] = opt.rmse_n
         # An optimum at round-off level (a reference the shaker can follow exactly) gives no ratio.
         ref_rms = float(np.sqrt(np.mean(reference.force_n**2)))

@@ -27,7 +27,7 @@ response), ``G^T`` and ``D^T`` the adjoints of the linear model's voltage-to-for
 voltage-to-displacement convolutions (``lfilter`` on the time-reversed signal), ``s`` the
 displacement beyond the stroke shifted by augmented-Lagrangian multipliers (so the stroke limit
 holds exactly at convergence) and ``P`` the clip to +-v_max. Each trial plays the drive followed by
-a run-out of 0 V (``RUNOUT_S``: until the free response has decayed, 2 s for the APS 400) whose force
+a run-out of 0 V (``ilc.runout_s``: until the free response has decayed, 2 s for the APS 400) whose force
 is an equality constraint with target zero, again with augmented-Lagrangian multipliers, so the
 descent itself brakes the mass within the reference's zero padding and converges to the optimum
 that ends at rest (the one :mod:`baselines.optimal` solves); the final correction of
@@ -56,9 +56,6 @@ from shaker_env.metrics import best_offset_n, evaluate, rmse
 from shaker_env.model import ShakerModel, SimResult
 from shaker_env.observation import ObservationSpec
 
-#: run-out (0 V after the drive) the refinement brakes over and the safety check covers, s
-#: (None: until the free response has decayed, :func:`shaker_env.limits.default_runout_s`)
-RUNOUT_S: float | None = None
 #: braking window when the reference has no zero padding, s
 BRAKE_WINDOW_S = 0.5
 
@@ -149,7 +146,7 @@ class RefineState:
 def refine(model: ShakerModel, reference_n: np.ndarray, start: RefineState, *, offset_n: float,
            fit_offset: bool, v_max: float, steps: int, stroke_margin: float = 0.005,
            stroke_weight: float = 4.0, dual_every: int = 50,
-           runout_s: float | None = RUNOUT_S) -> tuple[RefineState, float]:
+           runout_s: float | None = None) -> tuple[RefineState, float]:
     """Gradient-ILC trials on the model: minimise ``||F(V) - F_ref - b||^2`` over ``|V| <= v_max``,
     ``|x(V)| <= (1 - stroke_margin) * stroke`` (drive and run-out) and ``F_runout(V) = 0``.
 
@@ -327,7 +324,7 @@ def run(
     brake_samples = brake_window(reference.pad_samples, ref.size, fs)
 
     def safe(drive_v: np.ndarray) -> SafeDrive:
-        return make_safe(linear, drive_v, v_max, brake_samples=brake_samples, runout_s=RUNOUT_S)
+        return make_safe(linear, drive_v, v_max, brake_samples=brake_samples, runout_s=ilc.runout_s)
 
     state = initial_state(config)
     if resume:
@@ -393,7 +390,7 @@ def run(
                     linear, ref, state.refine_state, offset_n=start_offset,
                     fit_offset=least_squares, v_max=v_max, steps=ilc.refine_steps,
                     stroke_margin=ilc.refine_stroke_margin, stroke_weight=ilc.refine_stroke_weight,
-                    dual_every=ilc.refine_dual_every, runout_s=RUNOUT_S)
+                    dual_every=ilc.refine_dual_every, runout_s=ilc.runout_s)
                 refined = safe(state.refine_state.drive_v)
                 if least_squares:
                     offset = best_offset_n(ref, refined.sim.force_n)
@@ -468,7 +465,7 @@ def build_result(config: Config, state: TrainerState, model: ShakerModel, refere
         raise RuntimeError("no iteration ran: nothing to hand out")
     safe = make_safe(model, state.best_drive_v, spec.v_max,
                      brake_samples=brake_window(reference.pad_samples, state.best_drive_v.size, reference.fs_hz),
-                     runout_s=RUNOUT_S)
+                     runout_s=config.ilc.runout_s)
     extra = {
         "v_max": spec.v_max,
         "stroke_m": model.params.stroke_m,

@@ -127,6 +127,9 @@ class ILCConfig(_Section):
     refine_dual_every: int = Field(50, ge=1, description="trials between stroke-multiplier updates")
     min_improvement: float = Field(0.001, ge=0, lt=1, description="relative RMSE drop that counts as an improvement (paper: 0)")
     time_budget_s: float | None = Field(None, gt=0, description="stop starting iterations after this wall time, s")
+    runout_s: float | None = Field(None, ge=0, description="run-out (0 V after the drive) the refinement brakes over "
+                                   "and the safety check covers, s (default: until the free response has decayed, "
+                                   "2 s for the APS 400)")
 
     @model_validator(mode="after")
     def _windows(self) -> ILCConfig:
@@ -147,6 +150,9 @@ class TWRConfig(_Section):
     f_max_hz: float = Field(100.0, gt=0, description="upper edge of the inverse's band, Hz")
     v_max: float | None = Field(None, gt=0, description="drive clip each iteration, V (default: the shaker's "
                                 "v_limit_v; capped there)")
+    brake: bool = Field(True, description="track the run-out with a zero-force target so the drive stops the mass")
+    runout_s: float | None = Field(None, ge=0, description="run-out after the drive, s (default: until the free "
+                                   "response has decayed)")
     model_error_pct: float = Field(0.0, ge=0, lt=100,
                                    description="invert a model whose dynamics parameters are off by this many %")
     optimise_offset: bool = Field(True, description="re-estimate the reference offset as the mean error")
@@ -166,6 +172,8 @@ class OptimalConfig(_Section):
                                 "v_limit_v; capped there)")
     tolerance: float = Field(1e-8, gt=0, description="Clarabel's duality-gap (abs and rel) and feasibility tolerance")
     optimise_offset: bool = True
+    end_at_rest: bool = Field(True, description="constrain the state after the last sample to zero: stopping the "
+                              "drive there leaves the shaker at rest")
 
 
 class SB3Config(_Section):

@@ -196,11 +196,13 @@ def test_solver_defaults_are_the_config_defaults():
 
     twr_sig = inspect.signature(twr_solve).parameters
     for name, field in {"iterations": "iterations", "gain": "gain", "regularisation": "regularisation",
-                        "f_min_hz": "f_min_hz", "f_max_hz": "f_max_hz", "optimise_offset": "optimise_offset"}.items():
+                        "f_min_hz": "f_min_hz", "f_max_hz": "f_max_hz", "optimise_offset": "optimise_offset",
+                        "brake": "brake", "runout_s": "runout_s"}.items():
         assert twr_sig[name].default == TWRConfig.model_fields[field].default, name
     opt_sig = inspect.signature(solve_optimal).parameters
     assert opt_sig["tolerance"].default == OptimalConfig.model_fields["tolerance"].default
     assert opt_sig["optimise_offset"].default == OptimalConfig.model_fields["optimise_offset"].default
+    assert opt_sig["end_at_rest"].default == OptimalConfig.model_fields["end_at_rest"].default
     # both default the voltage bound to the shaker's own amplifier limit (None)
     assert opt_sig["v_max_v"].default is None and OptimalConfig.model_fields["v_max"].default is None
     assert twr_sig["v_max_v"].default is None and TWRConfig.model_fields["v_max"].default is None
