@@ -73,6 +73,8 @@ def summary_table(doc: dict[str, Any], run_dir: Path, name: str) -> str:
                  "yes" if doc["peak_displacement_m"] <= stroke else "NO"))
     rows.append(("peak voltage (V)", f"{doc['peak_voltage_v']:.3f}", f"<= {v_max:g}",
                  "yes" if doc["peak_voltage_v"] <= v_max + 1e-9 else "NO"))
+    if doc.get("runout_peak_force_n") is not None:
+        rows.append(("force after the drive (N)", f"{doc['runout_peak_force_n']:.3g}", "", ""))
     for key, label in (("rmse_slope_n_per_it", "RMSE slope (N/it)"), ("opr_slope_pct_per_it", "OPR slope (%/it)")):
         if doc.get(key) is not None:
             rows.append((label, f"{doc[key]:+.4g}", "", ""))

@@ -1,8 +1,8 @@
 """One result type for every method and one writer for its run directory.
 
 A run directory holds ``config.yaml``, ``metrics.json``, ``drive.csv``, ``force.csv``, the PNG
-figures, ``report.md`` and (for methods that log to Rerun) ``run.rrd``. ``compare``, ``view`` and
-``export`` read run directories, never a method's internals.
+figures, ``report.md`` and (for methods that log to Rerun) ``run.rrd``. ``compare`` and ``view``
+read run directories, never a method's internals.
 """
 
 from __future__ import annotations
@@ -134,7 +134,7 @@ def write_run(result: RunResult, config: Any, run_dir: str | Path, figures: bool
 
 
 def read_run(run_dir: str | Path) -> dict[str, Any]:
-    """Read a run directory's ``metrics.json`` and CSVs into plain arrays (for compare/view/export)."""
+    """Read a run directory's ``metrics.json`` and CSVs into plain arrays (for compare and view)."""
     import json
 
     run_dir = Path(run_dir)

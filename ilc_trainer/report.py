@@ -128,6 +128,9 @@ def metrics_table(metrics: dict[str, Any], stroke_m: float | None = None) -> lis
     if _number(metrics.get("v_max")):
         volts += f" (limit ±{metrics['v_max']:g} V)"
     lines.append(f"| peak drive voltage | {volts} | | |")
+    if _number(metrics.get("runout_peak_force_n")) is not None:
+        lines.append(f"| force after the drive stops (run-out peak) | "
+                     f"{_fmt(metrics['runout_peak_force_n'], '.3g', 'N')} | | |")
     lines.append(f"| reference offset | {_fmt(metrics.get('offset_n'), '.3g', 'N')} | | |")
     iterations = _iterations(metrics)
     if iterations is not None:
