@@ -11,7 +11,7 @@ every run's details in ``runs.md`` (:func:`ilc_trainer.report.write_comparison_r
 
 Repeats: repeat ``k`` runs with ``seed = <config seed> + k`` (the paper averaged 10 repeats); the
 table gives mean and sample standard deviation (ddof = 1). Methods in
-:data:`baselines.registry.DETERMINISTIC` do not depend on the seed and run once per experiment.
+:data:`baselines.registry.DETERMINISTIC` (and TWR with an exact inverse model) do not depend on the seed and run once per experiment.
 
 ``rmse_ratio_to_optimal`` is a method's mean RMSE over the optimum's RMSE on the same experiment
 (the optimum is the best the linear model allows, so the ratio is >= 1); blank without ``optimal``
@@ -148,7 +148,9 @@ def plan(config_paths: Sequence[str | Path], methods: Sequence[str], repeats: in
                 extra.append("ilc.threads=1")  # the pool is the parallelism; the trainer would set 2
             if timesteps is not None and method in registry.SB3_METHODS:
                 extra.append(f"sb3.timesteps={timesteps}")
-            n = 1 if method in registry.DETERMINISTIC else repeats
+            # TWR is seed-independent unless its inverse model is deliberately perturbed (signs from the seed)
+            seedless = method in registry.DETERMINISTIC or (method == "twr" and cfg.twr.model_error_pct == 0)
+            n = 1 if seedless else repeats
             for k in range(n):
                 suffix = f"-r{k}" if repeats > 1 and n > 1 else ""
                 run_dir = Path(out_dir) / name / f"{method}{suffix}"

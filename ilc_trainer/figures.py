@@ -40,8 +40,13 @@ def convergence_slopes(history: list[dict[str, Any]]) -> dict[str, float | None]
         return {"rmse_slope_n_per_it": None, "opr_slope_pct_per_it": None}
     rmse = np.array([h["rmse_n"] for h in history if "rmse_n" in h], dtype=float)
     opr = np.array([h.get("opr_pct", np.nan) for h in history if "rmse_n" in h], dtype=float)
-    out: dict[str, float | None] = {"rmse_slope_n_per_it": float(np.polyfit(its, rmse, 1)[0])}
-    out["opr_slope_pct_per_it"] = float(np.polyfit(its, opr, 1)[0]) if np.all(np.isfinite(opr)) else None
+    def slope(y: np.ndarray) -> float:
+        k = float(np.polyfit(its, y, 1)[0])
+        # a flat series fits to round-off (e.g. -8e-15 %/it for OPR stuck at 100 %): call it flat
+        return 0.0 if abs(k) <= 1e-9 * max(1.0, float(np.max(np.abs(y)))) else k
+
+    out: dict[str, float | None] = {"rmse_slope_n_per_it": slope(rmse)}
+    out["opr_slope_pct_per_it"] = slope(opr) if np.all(np.isfinite(opr)) else None
     return out
 
 
