@@ -38,7 +38,7 @@ import yaml
 from baselines import registry
 from baselines.common import EXACT_RMSE_REL
 from ilc_trainer.config import load_config
-from shaker_env.io import atomic_write_bytes, atomic_write_text
+from shaker_env.io import atomic_write_png, atomic_write_text
 
 #: metric columns, in table order (all read from each run's metrics.json)
 METRICS: tuple[str, ...] = ("rmse_n", "r", "e", "c", "opr_pct", "peak_displacement_m", "wall_s")
@@ -368,10 +368,8 @@ def write_plot(rows: Sequence[Row], path: str | Path) -> Path:
     ax.set_ylabel("RMSE (N)")
     ax.set_title("RMSE per experiment and method (simulated shaker)", fontsize="medium")
     ax.legend(fontsize="small", ncols=min(len(methods), 6))
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
+    atomic_write_png(path, fig)
     plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
     return Path(path)
 
 

@@ -11,7 +11,6 @@ Works for any method's :class:`ilc_trainer.outputs.RunResult`.
 
 from __future__ import annotations
 
-import io
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -21,7 +20,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from shaker_env.io import atomic_write_bytes
+from shaker_env.io import atomic_write_png
 from shaker_env.metrics import magnitude_spectra
 
 if TYPE_CHECKING:
@@ -51,10 +50,8 @@ def convergence_slopes(history: list[dict[str, Any]]) -> dict[str, float | None]
 
 
 def _save(fig: Any, path: Path) -> Path:
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
+    atomic_write_png(path, fig)
     plt.close(fig)
-    atomic_write_bytes(path, buf.getvalue())
     return path
 
 

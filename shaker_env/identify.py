@@ -58,7 +58,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import io
 import math
 import sys
 import time
@@ -71,7 +70,7 @@ from typing import Any
 import numpy as np
 from scipy import optimize, signal
 
-from shaker_env.io import atomic_write_csv, atomic_write_json
+from shaker_env.io import atomic_write_csv, atomic_write_json, atomic_write_png
 from shaker_env.model import ShakerModel
 from shaker_env.params import ShakerParams
 
@@ -876,8 +875,6 @@ def plot_frf(frf: FRFEstimate, fit: FitResult, path: str | Path, title: str | No
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    from shaker_env.io import atomic_write_bytes
-
     f = frf.freqs_hz
     h_fit = model_frf(fit.params, f, frf.fs_hz, fit.delay_samples)
     fit_phase = np.unwrap(np.angle(h_fit))
@@ -905,11 +902,7 @@ def plot_frf(frf: FRFEstimate, fit: FitResult, path: str | Path, title: str | No
     for ax in (ax_m, ax_p, ax_c):
         ax.grid(True, which="both", alpha=0.3)
     ax_c.set_xlim(f.min(), f.max())
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
-    path = Path(path)
-    atomic_write_bytes(path, buf.getvalue())
-    return path
+    return atomic_write_png(path, fig)
 
 
 # -- command line --------------------------------------------------------------------------------

@@ -67,3 +67,14 @@ def atomic_savez(path: str | Path, **arrays: np.ndarray) -> None:
     buf = io.BytesIO()
     np.savez(buf, **{k: np.asarray(v) for k, v in arrays.items()})
     atomic_write_bytes(path, buf.getvalue())
+
+
+def atomic_write_png(path: str | Path, fig: Any, dpi: int = 110) -> Path:
+    """Render the matplotlib figure ``fig`` as a PNG and write it atomically; returns ``Path(path)``.
+
+    The figure stays open: a pyplot figure is closed by the caller (a bare ``Figure`` needs no closing).
+    """
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=dpi)
+    atomic_write_bytes(path, buf.getvalue())
+    return Path(path)
