@@ -584,10 +584,13 @@ def _amplitude(kind: str, hi: float) -> Callable[[Any], float | str]:
     return check
 
 
+#: band of the slow total-force drift added to every synthetic kind (``drift_n`` N RMS), Hz
+DRIFT_BAND_HZ = (0.05, 0.5)
 _COMMON: dict[str, tuple[Any, Callable[[Any], Any]]] = {
     "duration_s": (20.0, _number(1.0, 3600.0)),
     "mass_kg": (77.0, _number(20.0, 300.0)),
     "noise_n": (2.0, _number(0.0, 100.0)),
+    "drift_n": (3.0, _number(0.0, 100.0)),
     "ramp_s": (1.0, _number(0.0, 30.0)),
 }
 _PARAMS: dict[str, dict[str, tuple[Any, Callable[[Any], Any]]]] = {
@@ -674,7 +677,8 @@ def synthetic(kind: str, seed: int = 0, fs_hz: float = 1000.0, pad_samples: int 
       in ``band_hz`` [(0.2, 8.0)] of RMS alpha_1 W / 4; the feet alternate.
 
     Common parameters: ``duration_s`` [20.0] (1-3600 s), ``mass_kg`` [77.0] (W = mass_kg x 9.81),
-    ``noise_n`` [2.0] (insole noise, N RMS per foot), ``ramp_s`` [1.0] (the motion fades in and
+    ``noise_n`` [2.0] (insole noise, N RMS per foot), ``drift_n`` [3.0] (slow drift of the
+    total force, N RMS in 0.05-0.5 Hz, as real insole recordings show), ``ramp_s`` [1.0] (the motion fades in and
     out over this time, so the reference starts and ends near 0 N like a person at rest; at most
     half of ``duration_s``).
 
@@ -706,6 +710,11 @@ def synthetic(kind: str, seed: int = 0, fs_hz: float = 1000.0, pad_samples: int 
     weight_n = p["mass_kg"] * GRAVITY_M_S2
     ramp = _fade(n, p["ramp_s"])
     left, right = _GENERATORS[kind](rng, t_s, p, factor, weight_n, ramp)
+    if p["drift_n"] > 0:
+        # Slow wandering of the total force (breathing, posture, insole drift): real recordings carry
+        # a few N of it below 0.5 Hz, which no shaker can follow (the shared standing export: ~3 N).
+        drift = ramp * _band_noise(rng, n, DRIFT_BAND_HZ, p["drift_n"], order=2)
+        left, right = left + drift / 2, right + drift / 2
     left = np.clip(left + p["noise_n"] * rng.standard_normal(n), 0.0, None)
     right = np.clip(right + p["noise_n"] * rng.standard_normal(n), 0.0, None)
     meta = {"source": "synthetic", "kind": kind, "seed": int(seed), "amplitude_factor": factor,

@@ -352,12 +352,12 @@ def _cycle_peaks(ref, pace_hz):
 
 @pytest.mark.parametrize("kind", ["bouncing", "walking"])
 def test_successive_cycles_differ(kind):
-    heights, intervals = _cycle_peaks(synthetic(kind, seed=7, pace_hz=2.0, noise_n=0.0), 2.0)
+    heights, intervals = _cycle_peaks(synthetic(kind, seed=7, pace_hz=2.0, noise_n=0.0, drift_n=0.0), 2.0)
     assert heights.size > 20
     assert np.std(heights) / np.mean(heights) > 0.02 and np.std(intervals) > 5  # > 5 ms scatter
     # Control: without the scatter, the cycles repeat exactly (so the check above can fail).
     heights, intervals = _cycle_peaks(
-        synthetic(kind, seed=7, pace_hz=2.0, noise_n=0.0, pace_jitter=0.0, amplitude_jitter=0.0), 2.0)
+        synthetic(kind, seed=7, pace_hz=2.0, noise_n=0.0, drift_n=0.0, pace_jitter=0.0, amplitude_jitter=0.0), 2.0)
     assert np.std(heights) / np.mean(heights) < 0.005 and np.std(intervals) < 1.5
 
 
@@ -396,3 +396,15 @@ def test_synthetic_errors_name_the_problem(call, words):
     with pytest.raises(ValueError) as info:
         call()
     assert words in str(info.value)
+
+
+def test_slow_drift_is_present_and_optional():
+    """Real recordings wander slowly (few N below 0.5 Hz); ``drift_n`` adds it, 0 removes it."""
+    def slow_rms(ref):
+        spec = magnitude_spectra(ref.force_n, ref.force_n, ref.fs_hz)
+        band = (spec["freqs_hz"] > 0) & (spec["freqs_hz"] < 0.5)
+        return np.sqrt(np.sum(spec["reference_n"][band] ** 2) / 2)
+
+    with_drift = synthetic("bouncing", seed=3, pace_hz=2.0, noise_n=0.0)
+    without = synthetic("bouncing", seed=3, pace_hz=2.0, noise_n=0.0, drift_n=0.0)
+    assert slow_rms(with_drift) > 1.5 and slow_rms(without) < 0.5 * slow_rms(with_drift)
