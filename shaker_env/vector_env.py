@@ -52,10 +52,9 @@ from shaker_env.env import (
 )
 from shaker_env.references import Reference
 
-#: Step info keys (float ones, then bool ones) and reset info keys, as the single env returns them.
+#: Step info keys (float ones, then bool ones), as the single env returns them.
 STEP_FLOAT_KEYS = ("force_n", "reference_n", "voltage_v", "displacement_m", "error_n")
 STEP_BOOL_KEYS = ("within_tolerance", "stroke_violated")
-RESET_KEYS = ("offset_n", "n_samples")
 
 
 def _per_env(value: Any) -> bool:
