@@ -21,6 +21,7 @@ from __future__ import annotations
 import copy
 import difflib
 import os
+import sys
 import typing
 from pathlib import Path
 from typing import Any, Literal
@@ -322,6 +323,21 @@ class LabConfig(_Section):
     min_gain: float = Field(0.25, gt=0, le=1, allow_inf_nan=False,
                             description="the gain is halved, down to this, after a play that improved the measured "
                                         "RMSE by less than 5 % (sensor noise is then what the correction chases)")
+    max_refit_pct: float = Field(25.0, gt=0, le=60, allow_inf_nan=False,
+                                 description="the plausibility region: the refit may move each of K_A, omega_A, xi_A, "
+                                             "eps at most this far from the run's shaker, %; a measurement implying "
+                                             "more is refused, and every play is checked on the region's corners")
+    max_refit_latency_s: float = Field(0.01, ge=0, le=0.05, allow_inf_nan=False,
+                                       description="the refit may move the latency at most this far, s")
+    abort_force_factor: float = Field(2.0, gt=1, allow_inf_nan=False,
+                                      description="the loop stops when a play's measured force peaks beyond this "
+                                                  "many times the reference's peak at the play's level")
+    abort_rmse_growth: float = Field(1.2, gt=1, allow_inf_nan=False,
+                                     description="the loop stops when the measured RMSE (at 100 %) grew by more than "
+                                                 "this factor two plays in a row")
+    converged_tolerance: float = Field(0.02, gt=0, lt=1, allow_inf_nan=False,
+                                       description="converged: at 100 % the measured RMSE fell by less than this share "
+                                                   "over the last two plays (the noise is then what is left)")
     train_network: bool = Field(False, description="trainer runs: after each play, train a copy of the run's "
                                 "network on the measured (drive, force) pairs too and report its drive beside the "
                                 "correction (ilc_trainer.lab_network; the correction stays what is played)")
@@ -608,7 +624,30 @@ def config_from_dict(data: dict[str, Any], source: str = "<config>", base_dir: P
         raise ConfigError(_format_errors(exc, source)) from None
     if isinstance(cfg.shaker, dict):
         cfg.shaker_params()  # validates field names and values now, not at first use
+    _check_voltage_bounds(cfg)
     return cfg
+
+
+#: every method's voltage setting, checked against ``shaker.amplifier_max_v`` (sb3.v_max is the paper's 3.7 V)
+VOLTAGE_KEYS: tuple[str, ...] = ("ilc.v_max", "twr.v_max", "optimal.v_max", "sb3.v_max", "lab.v_max")
+_warned: set[str] = set()
+
+
+def _check_voltage_bounds(cfg: Config) -> None:
+    """Refuse any ``v_max`` above the amplifier's hard bound; say once per process when that bound was raised."""
+    if isinstance(cfg.shaker, str) and not cfg.resolve(cfg.shaker).is_file():
+        return  # named when the shaker is first needed, with the config's name
+    params = cfg.shaker_params()
+    for key in VOLTAGE_KEYS:
+        section, field = key.split(".")
+        value = getattr(getattr(cfg, section), field)
+        if value is not None and value > params.amplifier_max_v:
+            raise ConfigError(f"{cfg.source}: {key}: {value:g} V is beyond the amplifier input's hard bound "
+                              f"shaker.amplifier_max_v = {params.amplifier_max_v:g} V")
+    warning = params.amplifier_warning()
+    if warning and warning not in _warned:
+        _warned.add(warning)
+        print(f"warning: {warning}", file=sys.stderr)
 
 
 def load_config(path: str | Path, overrides: list[str] | tuple[str, ...] = (),

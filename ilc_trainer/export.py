@@ -110,17 +110,17 @@ def export(run_dir: str | Path, out: str | Path, *, play: int | None = None, fmt
         for name, m in checks.items():
             sim, tail = simulate_with_runout(m, faded)
             peaks[name] = max(float(np.max(np.abs(sim.displacement_m))), tail.peak_displacement_m)
-    else:  # a lab play: its prediction from the measured state, plus the model's response to the ramps
-        checks = {"model": model}
-        predicted = source.parent / "predicted.csv"
+    else:  # a lab play: the loop's own check (its model, the plausibility corners, from the measured state)
+        from ilc_trainer.lab import check_play_file
+        from ilc_trainer.lab_checks import LabError
+
         try:
-            pred_x = np.asarray(read_csv(predicted)["displacement_m"], dtype=float)
-        except (ValueError, OSError, KeyError) as exc:
-            raise ExportError(f"{predicted}: the play's prediction cannot be read ({exc})") from None
-        delta = np.concatenate([faded - drive, np.zeros(max(0, pred_x.size - drive.size))])[:pred_x.size]
-        sim = model.simulate(delta)
-        peaks["prediction from the measured state"] = float(np.max(np.abs(pred_x + sim.displacement_m)))
-        peaks["model"] = max(float(np.max(np.abs(simulate_with_runout(model, faded)[0].displacement_m))), 0.0)
+            check = check_play_file(run_dir, play, faded)
+        except LabError as exc:
+            raise ExportError(f"{source}: with the ramps: {exc}: not exported") from None
+        checks = {"model": model, **{name: None for name in check.peaks_m if name != "model"}}
+        peaks = dict(check.peaks_m)
+        stroke = check.stroke_m
     worst = max(peaks, key=peaks.get)
     if peaks[worst] > stroke:
         raise ExportError(f"{source}: with the ramps the displacement reaches {100 * peaks[worst]:.2f} cm on "

@@ -47,11 +47,21 @@ from typing import Any
 
 import numpy as np
 
+from ilc_trainer import lab_checks as checks
+from ilc_trainer.checkpoint import reference_hash
 from ilc_trainer.config import Config, LabConfig, load_config
+from ilc_trainer.lab_checks import LabError, ls_gain, rms_ratio
 from ilc_trainer.lab_network import NETWORK_DRIVE_NAME, NETWORK_PLAYS, learn_plant
 from shaker_env.identify import IdentificationError, fit_time_domain
-from shaker_env.io import atomic_write_bytes, atomic_write_csv, atomic_write_json, atomic_write_text, read_csv
-from shaker_env.limits import runout_samples, simulate_with_runout, voltage_limit_v
+from shaker_env.io import (
+    atomic_savez,
+    atomic_write_bytes,
+    atomic_write_csv,
+    atomic_write_json,
+    atomic_write_text,
+    read_csv,
+)
+from shaker_env.limits import runout_samples, voltage_limit_v
 from shaker_env.metrics import best_offset_n, evaluate, scalar_metrics
 from shaker_env.model import ShakerModel
 from shaker_env.params import ShakerParams
@@ -59,10 +69,11 @@ from shaker_env.qp import OptimalSolveError, solve_qp
 
 LAB_DIR = "lab"
 STATUS_NAME = "status.json"
+#: each play's model (the loop's current one) and the measured state its drive was predicted from
+MODEL_NAME = "model.json"
+STATE_NAME = "measured_state.npz"
 #: the most plays one run keeps (the folder names have two digits)
 MAX_PLAYS = 99
-#: a measured signal with this many equal consecutive samples at its extreme is clipped
-CLIP_RUN_SAMPLES = 5
 #: the correction's planning never plans beyond this share of the stroke, whatever the margin
 MAX_STROKE_SHARE = 0.999
 #: the correction QP's gap and feasibility tolerance: a step, not a certificate (the next play measures it
@@ -72,10 +83,6 @@ STEP_TOLERANCE = 1e-4
 REFIT_PLAYS = 2
 #: below this the displacement estimated from a force has no authority (the accelerometer's band), Hz
 DISPLACEMENT_HIGHPASS_HZ = 0.3
-
-
-class LabError(ValueError):
-    """A lab step cannot be taken; the message names the file and what is wrong. Nothing was written."""
 
 
 # -- the run and its plays ----------------------------------------------------------------------
@@ -91,6 +98,8 @@ class LabRun:
     model: ShakerModel
     v_max_v: float
     n_runout: int
+    #: ``lab/limits.json`` once ``lab init`` froze it (``None`` before)
+    limits: dict[str, Any] | None = None
 
     @property
     def lab_dir(self) -> Path:
@@ -112,14 +121,40 @@ class LabRun:
         return self.lab_dir / f"play{k:02d}"
 
     def stroke_limit_m(self) -> float:
-        """The displacement the loop plans to: the stroke less ``stroke_margin_m``."""
+        """The displacement the loop plans to: the stroke less ``stroke_margin_m`` (as frozen at ``lab init``)."""
+        if self.limits is not None:
+            return float(self.limits["stroke_limit_m"])
         stroke = self.model.params.stroke_m
         return min(stroke - self.settings.stroke_margin_m, MAX_STROKE_SHARE * stroke)
 
+    def corners(self) -> list[ShakerModel]:
+        """The models every play is checked on besides the loop's own: the corners of the plausibility region
+        around the run's shaker (``lab.max_refit_pct``) and of the offline drive's robust region."""
+        pct = float(self.limits["max_refit_pct"]) if self.limits else self.settings.max_refit_pct
+        return checks.plausibility_models(self.model.params, pct, self.fs_hz) + self.config.robust_models(self.model)
 
-def open_run(run_dir: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> LabRun:
-    """Read a finished run directory (any method's) for the lab loop."""
+    def check_drive(self, model: ShakerModel, drive_v: np.ndarray, level: float,
+                    base_drive_v: np.ndarray | None = None,
+                    base_displacement_m: np.ndarray | None = None) -> checks.DriveCheck:
+        """The shared check of a play's drive (:func:`ilc_trainer.lab_checks.drive_check`) on this run's limits."""
+        zeros = np.zeros(0)
+        return checks.drive_check(model, self.corners(), drive_v, level,
+                                  zeros if base_drive_v is None else base_drive_v,
+                                  zeros if base_displacement_m is None else base_displacement_m,
+                                  self.n_runout, self.v_max_v, self.stroke_limit_m())
+
+    def reference_sha256(self) -> str:
+        """The content hash of the reference as the loop scores it (the trainer's checkpoint hash)."""
+        return reference_hash(self.reference_n)
+
+
+def open_run(run_dir: str | Path, overrides: list[str] | tuple[str, ...] = (), verb: str = "lab") -> LabRun:
+    """Read a finished run directory (any method's) for the lab loop; with a lab folder, check its frozen limits.
+
+    ``overrides`` may only set :data:`ilc_trainer.lab_checks.SET_SECTIONS` keys (``verb`` names the command).
+    """
     run_dir = Path(run_dir)
+    checks.check_overrides(overrides, verb)
     cfg_path, metrics_path, drive_path = run_dir / "config.yaml", run_dir / "metrics.json", run_dir / "drive.csv"
     for path in (cfg_path, metrics_path, drive_path):
         if not path.is_file():
@@ -133,7 +168,22 @@ def open_run(run_dir: str | Path, overrides: list[str] | tuple[str, ...] = ()) -
     reference = config.build_reference()
     model = config.build_model(stroke_mode="ignore")
     v_max = voltage_limit_v(model, config.lab.v_max, "lab.v_max")
-    return LabRun(run_dir, config, config.lab, reference.force_n, offset, model, v_max, runout_samples(model))
+    run = LabRun(run_dir, config, config.lab, reference.force_n, offset, model, v_max, runout_samples(model))
+    run.limits = checks.read_limits(run.lab_dir)
+    if run.limits is not None and (run.play_dir(1) / "play.json").is_file():  # before play 1, init freezes anew
+        checks.check_frozen(run.limits, model.params, run.reference_sha256(), lambda: _same_reference(run))
+        run.v_max_v = min(v_max, float(run.limits["v_max_v"]))
+    return run
+
+
+def _same_reference(run: LabRun) -> bool:
+    """The reference equals the run's own (``force.csv``'s ``reference_n`` less the offset) within 1e-6 of its peak."""
+    try:
+        stored = read_csv(run.run_dir / "force.csv")["reference_n"] - run.offset_n
+    except (OSError, ValueError, KeyError):
+        return False
+    ref = run.reference_n
+    return stored.size == ref.size and float(np.max(np.abs(stored - ref))) <= 1e-6 * max(float(np.max(np.abs(ref))), 1.0)
 
 
 def read_drive(path: Path) -> np.ndarray:
@@ -199,6 +249,10 @@ class MeasuredPlay:
         resampled: whether the file was resampled onto the grid.
         sha256: the file's content hash.
         raw: the file's bytes (copied into the play folder).
+        t_s: the file's own time column, s.
+        channels: the file's own samples (before resampling), SI, by canonical name (``force_n`` is the
+            force used, from ``acceleration_m_s2`` where the file has no force).
+        notes: how the file was read where that needs saying (one line each).
     """
 
     force_n: np.ndarray
@@ -208,6 +262,9 @@ class MeasuredPlay:
     resampled: bool
     sha256: str
     raw: bytes
+    t_s: np.ndarray
+    channels: dict[str, np.ndarray]
+    notes: list[str]
 
 
 def _rows_one_by_one(path: Path, lines: list[tuple[int, str]], names: list[str], wanted: tuple[int, ...]) -> np.ndarray:
@@ -252,7 +309,8 @@ def read_measured(path: Path, fs_hz: float, n_drive: int, n_total: int, moving_m
     col_t = names.index("t_s")
     col_f = names.index("force_n") if "force_n" in names else names.index("acceleration_m_s2")
     col_x = names.index("displacement_m") if "displacement_m" in names else None
-    wanted = (col_t, col_f) + ((col_x,) if col_x is not None else ())
+    col_a = names.index("acceleration_m_s2") if "force_n" in names and "acceleration_m_s2" in names else None
+    wanted = (col_t, col_f) + ((col_x,) if col_x is not None else ()) + ((col_a,) if col_a is not None else ())
     try:  # the fast path; a file it cannot read is read row by row, for the message naming the line
         data = np.loadtxt(io.StringIO("\n".join(ln for _, ln in lines[1:])), delimiter=",", usecols=wanted,
                           ndmin=2, dtype=float)
@@ -268,18 +326,21 @@ def read_measured(path: Path, fs_hz: float, n_drive: int, n_total: int, moving_m
     if np.any(dt <= 0):
         bad = int(np.argmax(dt <= 0)) + 1
         raise LabError(f"{path}: line {lines[1 + bad][0]}: time does not increase")
-    file_fs = 1.0 / float(np.median(dt))
+    # the rate from the row count over the span: rounded time stamps bias a median step
+    file_fs = (t.size - 1) / float(t[-1] - t[0])
     force = data[:, 1] * (moving_mass_kg if names[col_f] == "acceleration_m_s2" else 1.0)
     disp = data[:, 2] if col_x is not None else None
-    for values, label in ((force, names[col_f]), (disp, "displacement_m")):
-        if values is None:
-            continue
-        peak = np.max(np.abs(values))
-        at_peak = np.abs(np.abs(values) - peak) <= 1e-12 * max(peak, 1e-300)
-        run = longest_run(at_peak)
-        if peak > 0 and run >= CLIP_RUN_SAMPLES:
-            raise LabError(f"{path}: {label} is clipped: {run} consecutive samples at +-{peak:.6g} "
-                           "(the DAQ's range was exceeded); lower the range's gain or the level and play again")
+    channels = {"force_n": force} | ({"displacement_m": disp} if disp is not None else {})
+    notes = []
+    if col_a is not None:
+        # Both a force and an acceleration: they must be one signal, or one of them is in other units.
+        acc_force = data[:, -1] * moving_mass_kg
+        gain = ls_gain(force, acc_force)
+        if not abs(gain - 1.0) <= 0.1:
+            raise LabError(f"{path}: force_n and acceleration_m_s2 disagree: force_n = {gain:.3g} x moving mass x "
+                           "acceleration_m_s2 (expected 1): keep one column, or declare their units")
+        channels["acceleration_m_s2"] = data[:, -1]
+        notes.append("force_n used; acceleration_m_s2 agrees with it (moving mass x acceleration)")
     grid = np.arange(n_total) / fs_hz
     t_end_drive = (n_drive - 1) / fs_hz
     tol = 0.5 / max(fs_hz, file_fs)
@@ -291,20 +352,13 @@ def read_measured(path: Path, fs_hz: float, n_drive: int, n_total: int, moving_m
     g = grid[:covered]
     f_grid = np.interp(g, t, force)
     x_grid = np.interp(g, t, disp) if disp is not None else None
-    return MeasuredPlay(f_grid, x_grid, covered, file_fs, bool(resampled), hashlib.sha256(raw).hexdigest(), raw)
-
-
-def longest_run(mask: np.ndarray) -> int:
-    """Length of the longest run of ``True`` in ``mask``."""
-    if not mask.any():
-        return 0
-    padded = np.concatenate([[0], mask.astype(np.int8), [0]])
-    edges = np.flatnonzero(np.diff(padded))
-    return int(np.max(edges[1::2] - edges[::2]))
+    return MeasuredPlay(f_grid, x_grid, covered, file_fs, bool(resampled), hashlib.sha256(raw).hexdigest(), raw,
+                        t, channels, notes)
 
 
 def best_lag_samples(measured: np.ndarray, predicted: np.ndarray, max_lag: int) -> tuple[int, float]:
-    """The lag (samples, > 0: the measurement is late) maximising the cross-correlation, and its correlation."""
+    """The lag (samples, > 0: the measurement is late) maximising ``|cross-correlation|``, and its (signed)
+    correlation: negative where the measurement is the prediction inverted."""
     a = measured - measured.mean()
     b = predicted - predicted.mean()
     n = a.size
@@ -312,7 +366,7 @@ def best_lag_samples(measured: np.ndarray, predicted: np.ndarray, max_lag: int) 
     xc = np.fft.irfft(np.fft.rfft(a, size) * np.conj(np.fft.rfft(b, size)), size)
     lags = np.concatenate([np.arange(0, max_lag + 1), np.arange(-max_lag, 0)])
     values = xc[lags % size]
-    i = int(np.argmax(values))
+    i = int(np.argmax(np.abs(values)))
     denom = float(np.linalg.norm(a) * np.linalg.norm(b)) or 1.0
     return int(lags[i]), float(values[i] / denom)
 
@@ -337,16 +391,32 @@ def score_play(run: LabRun, level: float, force_n: np.ndarray, displacement_m: n
 
 # -- step 4: refit ------------------------------------------------------------------------------
 def refit(run: LabRun, history: list[tuple[np.ndarray, np.ndarray]], current: ShakerParams) -> dict[str, Any]:
-    """Fit the model to the plays' (drive, measured force) pairs; report both fits and what changed."""
+    """Fit the model to the plays' (drive, measured force) pairs within the plausibility region; report the fit.
+
+    The fit is bounded to the region around the run's shaker (``limits.json``). Where it sits on a bound,
+    an unbounded fit tells whether a shaker outside the region explains the plays much better
+    (``outside``: what it moved, for :func:`ilc_trainer.lab_checks.check_refit`).
+    """
+    pct = float(run.limits["max_refit_pct"]) / 100.0
+    lat = float(run.limits["max_refit_latency_s"])
+    drives, forces = [d for d, _ in history], [f for _, f in history]
     try:
-        fit = fit_time_domain([d for d, _ in history], [f for _, f in history], run.fs_hz, current)
+        fit = fit_time_domain(drives, forces, run.fs_hz, current, region=(run.model.params, pct, lat))
+        outside: list[str] = []
+        free_nrmse = None
+        if checks.on_bound(fit.params, run.model.params, pct, lat):
+            free = fit_time_domain(drives, forces, run.fs_hz, current)
+            free_nrmse = free.nrmse
+            if fit.nrmse > checks.REFIT_OUTSIDE_NRMSE * free.nrmse + checks.REFIT_OUTSIDE_NRMSE_ABS:
+                outside = checks.refit_outside(free.params, run.model.params, 100 * pct, lat)
     except (IdentificationError, ValueError) as exc:
         return {"used": False, "error": str(exc)}
     nominal = run.model.params
     model_nrmse = _nrmse(run.model, history)
     better = fit.nrmse < model_nrmse
     return {"used": bool(better), "params": fit.params.to_dict(), "nrmse_fit": fit.nrmse,
-            "nrmse_model": model_nrmse, "changes_pct": fit.changes_pct(nominal), "nfev": fit.nfev}
+            "nrmse_model": model_nrmse, "changes_pct": fit.changes_pct(nominal), "nfev": fit.nfev,
+            "nrmse_unbounded": free_nrmse, "outside": outside}
 
 
 def _nrmse(model: ShakerModel, history: list[tuple[np.ndarray, np.ndarray]]) -> float:
@@ -422,36 +492,72 @@ def correct(run: LabRun, model: ShakerModel, drive_full_v: np.ndarray, force_ful
 
 # -- the verbs ----------------------------------------------------------------------------------
 def _write_play(run: LabRun, k: int, level: float, drive_full_v: np.ndarray, force_full_n: np.ndarray,
-                displacement_full_m: np.ndarray, info: dict[str, Any]) -> dict[str, Any]:
-    """Write ``playNN``'s drive (at ``level``), its prediction and ``play.json``; returns the play info."""
+                displacement_full_m: np.ndarray, info: dict[str, Any], model: ShakerModel,
+                base_drive_v: np.ndarray | None = None, base_displacement_m: np.ndarray | None = None) -> dict[str, Any]:
+    """Write ``playNN``'s drive (at ``level``), its prediction and ``play.json``; returns the play info.
+
+    The drive first passes the shared check (:meth:`LabRun.check_drive`) on ``model`` and the corners,
+    predicted from the measured state ``base_*`` (full level; none for the first play): a drive that
+    fails is not written. ``model.json`` and ``measured_state.npz`` keep what the check used, so that
+    ``export --play`` repeats it on the same model.
+    """
     d = run.play_dir(k)
+    check = run.check_drive(model, drive_full_v, level, base_drive_v, base_displacement_m)
+    why = checks.passes(check, run.v_max_v)
+    if why:
+        raise LabError(f"play {k}: {why}; nothing written")
     d.mkdir(parents=True, exist_ok=True)
     drive = level * drive_full_v
-    if np.max(np.abs(drive)) > run.v_max_v * (1 + 1e-9):
-        raise LabError(f"play {k}: the drive would exceed {run.v_max_v:g} V; nothing written")
     predicted_peak = level * float(np.max(np.abs(displacement_full_m)))
-    if predicted_peak > run.model.params.stroke_m:
-        raise LabError(f"play {k}: the predicted displacement {100 * predicted_peak:.2f} cm exceeds the stroke; "
-                       "nothing written")
     t = np.arange(drive.size) / run.fs_hz
     tp = np.arange(force_full_n.size) / run.fs_hz
     atomic_write_csv(d / "predicted.csv", {"t_s": tp, "force_n": level * force_full_n,
                                            "displacement_m": level * displacement_full_m})
+    atomic_write_json(d / MODEL_NAME, {"params": model.params.to_dict(), "fs_hz": run.fs_hz})
+    atomic_savez(d / STATE_NAME, base_drive_v=np.zeros(0) if base_drive_v is None else base_drive_v,
+                 base_displacement_m=np.zeros(0) if base_displacement_m is None else base_displacement_m)
     atomic_write_csv(d / "drive.csv", {"t_s": t, "voltage_v": drive})
     info = dict(info, play=k, level=float(level), n_samples=int(drive.size), fs_hz=run.fs_hz,
                 peak_voltage_v=float(np.max(np.abs(drive))), predicted_peak_displacement_m=predicted_peak,
-                stroke_limit_m=run.stroke_limit_m(), drive_sha256=hashlib.sha256((d / "drive.csv").read_bytes()).hexdigest())
+                stroke_limit_m=run.stroke_limit_m(), check=check.to_dict(),
+                drive_sha256=hashlib.sha256((d / "drive.csv").read_bytes()).hexdigest())
     atomic_write_json(d / "play.json", info)  # last: a play exists once its play.json does
     return info
 
 
-def init(run_dir: str | Path, level: float | None = None, overrides: list[str] | tuple[str, ...] = ()) -> dict[str, Any]:
-    """``lab init``: the first play, the run's drive at ``level`` (default ``lab.first_level``), checked for the stroke.
+def check_play_file(run_dir: str | Path, k: int, drive_v: np.ndarray) -> checks.DriveCheck:
+    """The shared check of a file made from play ``k`` (``export --play``): its model and measured state.
 
-    The level is lowered where the drive at that level would leave the stroke (less the margin) on the
-    model or on a corner of the robust region. Returns the play's info.
+    ``drive_v`` is the voltage as it will be played (the play's level included). Raises :class:`LabError`
+    when it fails, with the reason.
     """
-    run = open_run(run_dir, overrides)
+    run = open_run(run_dir)
+    d = run.play_dir(k)
+    info = _read_json(d / "play.json")
+    try:
+        model = ShakerModel(ShakerParams.from_dict(_read_json(d / MODEL_NAME)["params"]), fs_hz=run.fs_hz,
+                            stroke_mode="ignore")
+        with np.load(d / STATE_NAME) as state:
+            base_drive, base_disp = np.asarray(state["base_drive_v"]), np.asarray(state["base_displacement_m"])
+    except (OSError, KeyError, ValueError) as exc:
+        raise LabError(f"{d}: the play's model or measured state cannot be read ({exc}); it cannot be checked") from None
+    level = float(info["level"])
+    check = run.check_drive(model, np.asarray(drive_v) / level, level, base_drive, base_disp)
+    why = checks.passes(check, run.v_max_v)
+    if why:
+        raise LabError(f"play {k}: {why}")
+    return check
+
+
+def init(run_dir: str | Path, level: float | None = None, overrides: list[str] | tuple[str, ...] = ()) -> dict[str, Any]:
+    """``lab init``: freeze the limits, then the first play: the run's drive at ``level`` (default ``lab.first_level``).
+
+    ``lab/limits.json`` freezes the shaker, the reference's hash, the voltage bound, the stroke limit and
+    the plausibility region for every later step. The level is lowered where the drive would leave the
+    planned stroke on the model, or the stroke on a corner of the plausibility or robust region.
+    Returns the play's info.
+    """
+    run = open_run(run_dir, overrides, "lab init")
     if level is not None and not (isinstance(level, (int, float)) and 0 < level <= 1):
         raise LabError(f"--level: expected a share of the drive in (0, 1], got {level!r}")
     level = float(run.settings.first_level if level is None else level)
@@ -463,33 +569,39 @@ def init(run_dir: str | Path, level: float | None = None, overrides: list[str] |
         drive = read_drive(run.run_dir / "drive.csv")
         if drive.size != run.reference_n.size:
             raise LabError(f"{run.run_dir / 'drive.csv'}: {drive.size} samples, the reference has {run.reference_n.size}")
-        limit = run.stroke_limit_m()
-        peaks = {"model": _peak(run.model, drive)}
-        for i, corner in enumerate(run.config.robust_models(run.model)):
-            peaks[f"corner{i:02d}"] = _peak(corner, drive)
-        worst = max(peaks.values())
+        _freeze(run)
         reasons = [f"first play at {level:.0%} of the {run.config.name} drive"]
-        if level * worst > limit:
-            new = 0.999 * limit / worst
-            reasons.append(f"level lowered from {level:.0%} to {new:.1%}: at {level:.0%} the drive would reach "
-                           f"{100 * level * worst:.2f} cm on {max(peaks, key=peaks.get)} (limit {100 * limit:.2f} cm)")
-            level = new
+        level = _lowered(run, run.check_drive(run.model, drive, level), level, reasons)
         full = run.model.simulate(np.concatenate([drive, np.zeros(run.n_runout)]))
         info = _write_play(run, 1, level, drive, full.force_n, full.displacement_m,
-                           {"source": "offline drive", "model": "nominal", "reasons": reasons,
-                            "robust_peak_displacement_m": level * worst})
+                           {"source": "offline drive", "model": "nominal", "reasons": reasons}, run.model)
         write_status(run)
         return info
 
 
-def _peak(model: ShakerModel, drive_v: np.ndarray) -> float:
-    sim, tail = simulate_with_runout(model.linear_twin(), drive_v)
-    return max(float(np.max(np.abs(sim.displacement_m))), tail.peak_displacement_m)
+def _freeze(run: LabRun) -> None:
+    """Write ``lab/limits.json`` from the run as it is now and use it from here on."""
+    run.lab_dir.mkdir(parents=True, exist_ok=True)
+    run.limits = checks.limits_document(run.model.params, run.reference_sha256(), run.v_max_v,
+                                        run.stroke_limit_m(), run.settings)
+    checks.write_limits(run.lab_dir, run.limits)
+
+
+def _lowered(run: LabRun, check: checks.DriveCheck, level: float, reasons: list[str]) -> float:
+    """The level at which ``check``'s drive passes (:func:`ilc_trainer.lab_checks.safe_level`), the reason added."""
+    new = checks.safe_level(check, level, run.v_max_v)
+    if new < level:
+        name, worst = check.worst
+        reasons.append(f"level lowered from {level:.2%} to {new:.2%}: at {level:.2%} the drive would reach "
+                       f"{100 * worst:.2f} cm on {name} (model {100 * check.peaks_m['model']:.2f} cm; planned "
+                       f"{100 * check.limit_m:.2f} cm on the model, {100 * check.stroke_m:g} cm on the corners)"
+                       + (f" or {check.peak_voltage_v:.3g} V" if check.peak_voltage_v > run.v_max_v else ""))
+    return new
 
 
 def next_play(run_dir: str | Path, measured: str | Path, overrides: list[str] | tuple[str, ...] = ()) -> dict[str, Any]:
     """``lab next``: take the response to the last play and write the next one (see the module docstring)."""
-    run = open_run(run_dir, overrides)
+    run = open_run(run_dir, overrides, "lab next")
     measured = Path(measured)
     with lab_lock(run, "lab next"):
         history = plays(run)
@@ -509,6 +621,8 @@ def next_play(run_dir: str | Path, measured: str | Path, overrides: list[str] | 
                            f"(interrupted?): run `lab next` again with {last['measured'].get('file')}")
         if len(history) >= MAX_PLAYS:
             raise LabError(f"{run.lab_dir}: {MAX_PLAYS} plays is the most one run keeps")
+        if run.limits is None:  # a lab folder from before the limits were frozen: freeze them now
+            _freeze(run)
         return _step(run, history, measured)
 
 
@@ -524,41 +638,69 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     n_total = int(pred["force_n"].size)
     if not measured_path.is_file():
         raise LabError(f"{measured_path}: no such file (the DAQ recording of play {k})")
+    src = str(measured_path)
+    s = run.settings
+    warnings: list[str] = []
 
-    # 1-2: read and align
+    # 1: read and align
     meas = read_measured(measured_path, run.fs_hz, n, n_total, run.model.params.moving_mass_kg)
     horizon = meas.covered
     pred_f = pred["force_n"][:horizon]
-    # 2: check
-    src = str(measured_path)
-    max_lag = int(round(run.settings.max_lag_s * run.fs_hz))
+    # 2: check (ilc_trainer.lab_checks: each refusal one line, nothing written)
+    checks.check_time_column(src, meas.t_s, n, run.reference_n, run.fs_hz)
+    checks.check_channel(src, "the force" if "acceleration_m_s2" not in meas.channels else "force_n",
+                         meas.channels["force_n"], meas.file_fs_hz)
+    disp_meas = meas.displacement_m
+    if disp_meas is not None:
+        dead = checks.dead_reason(meas.channels["displacement_m"])
+        if dead:
+            warnings.append(f"displacement_m {dead}: dropped, the displacement is estimated from the force and the model")
+            disp_meas = None
+        else:
+            checks.check_channel(src, "displacement_m", meas.channels["displacement_m"], meas.file_fs_hz)
+    max_lag = int(round(s.max_lag_s * run.fs_hz))
     search = max(int(round(run.fs_hz)), 4 * max_lag)  # look a second either way: a lag beyond the bound is named
     lag, lag_corr = best_lag_samples(meas.force_n[:n], pred_f[:n], min(search, n // 2))
     corr = float(np.corrcoef(meas.force_n[:n], pred_f[:n])[0, 1]) if np.std(meas.force_n[:n]) > 0 else 0.0
-    if not lag_corr >= run.settings.min_correlation:
+    if lag_corr < 0 and -lag_corr >= s.min_correlation:
+        raise LabError(f"{src}: the measured force is the prediction of play {k} inverted (correlation "
+                       f"{lag_corr:.2f}): check the sensor's sign or its wiring")
+    if not lag_corr >= s.min_correlation:
         raise LabError(f"{src}: correlation with the predicted force of play {k} is {lag_corr:.2f} at best (below "
-                       f"lab.min_correlation {run.settings.min_correlation:g}): not the response to this drive?")
+                       f"lab.min_correlation {s.min_correlation:g}): not the response to this drive?")
     if abs(lag) > max_lag:
         raise LabError(f"{src}: the measured force best matches the prediction {lag / run.fs_hz * 1e3:+.1f} ms "
-                       f"shifted (beyond lab.max_lag_s {run.settings.max_lag_s:g} s): check t_s = 0 at the "
+                       f"shifted (beyond lab.max_lag_s {s.max_lag_s:g} s): check t_s = 0 at the "
                        "drive's first sample")
+    # units first (the most specific reading), then the right play, then any other gain
+    gain = rms_ratio(meas.force_n[:n], pred_f[:n])
+    checks.check_units(src, gain, "force")
+    if disp_meas is not None:
+        x_pred = pred["displacement_m"][:n]
+        checks.check_units(src, float(np.sign(ls_gain(disp_meas[:n], x_pred))) * rms_ratio(disp_meas[:n], x_pred),
+                           "displacement")
+    earlier = {h["play"]: _measured_force(run, h["play"]) for h in history[:-1]}
+    checks.check_right_play(src, k, meas.force_n[:n], pred_f[:n], earlier)
+    checks.check_amplitude(src, gain)
+    checks.check_abort(src, meas.force_n, level * run.target_n, s.abort_force_factor, [], s.abort_rmse_growth)
     t_checks = time.perf_counter()
 
     # 3: score
-    disp_meas = meas.displacement_m
     metrics = score_play(run, level, meas.force_n, disp_meas, n)
     pred_err = float(np.sqrt(np.mean((meas.force_n[:n] - pred_f[:n]) ** 2)) / max(np.sqrt(np.mean(pred_f[:n] ** 2)), 1e-12))
-    metrics.update(lag_ms=1e3 * lag / run.fs_hz, lag_correlation=lag_corr, correlation=corr,
+    metrics.update(lag_ms=1e3 * lag / run.fs_hz, lag_correlation=lag_corr, correlation=corr, gain=gain,
                    prediction_error=pred_err, sha256=meas.sha256, file=str(measured_path.resolve()),
                    file_fs_hz=meas.file_fs_hz, resampled=meas.resampled, covered_samples=horizon,
-                   displacement_measured=disp_meas is not None)
+                   displacement_measured=disp_meas is not None, warnings=warnings, reading=meas.notes)
+    rmse_series = [float(h["measured"]["rmse_full_level_n"]) for h in history[:-1] if "measured" in h]
+    checks.check_abort(src, meas.force_n, level * run.target_n, s.abort_force_factor,
+                       [*rmse_series, metrics["rmse_full_level_n"]], s.abort_rmse_growth)
 
-    # 4: refit from every measured play so far (this one included)
-    # The latest REFIT_PLAYS plays (older ones were taken at other levels and add little), starting from
-    # the previous refit where there was one.
-    # Each earlier play's files are read once, for the refit and (lab.train_network) the network.
-    wanted = max(REFIT_PLAYS, NETWORK_PLAYS if run.settings.train_network else 0)
-    measured_pairs = [*pairs_before(run, history[:-1], wanted - 1), (_padded(drive, horizon), meas.force_n)]
+    # 4: refit from the latest plays (older ones were taken at other levels and add little), starting from
+    # the previous refit where there was one; a fit outside the plausibility region refuses the play
+    measured_pairs = [*((_padded(read_drive(run.play_dir(j) / "drive.csv"), f.size), f) for j, f in
+                        list(earlier.items())[-(max(REFIT_PLAYS, NETWORK_PLAYS if s.train_network else 0) - 1):]),
+                      (_padded(drive, horizon), meas.force_n)]
     pairs = measured_pairs[-REFIT_PLAYS:]
     start = run.model.params
     previous = history[-2].get("measured", {}).get("refit", {}) if len(history) > 1 else {}
@@ -566,17 +708,18 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
         start = ShakerParams.from_dict(previous["params"])
     model = run.model
     refit_info: dict[str, Any] = {"used": False}
-    if run.settings.refit:
+    if s.refit:
         t_refit = time.perf_counter()
         refit_info = refit(run, pairs, start)
         refit_info["wall_s"] = time.perf_counter() - t_refit
+        checks.check_refit(src, refit_info.get("outside", []), refit_info, run.limits)
         if refit_info.get("used"):
             model = ShakerModel(ShakerParams.from_dict(refit_info["params"]), fs_hz=run.fs_hz, stroke_mode="ignore")
 
     # 4b: the network learns the plant from the plays (trainer runs, lab.train_network)
     network_info: dict[str, Any] = {"used": False}
     network_drives = None
-    if run.settings.train_network:
+    if s.train_network:
         t_net = time.perf_counter()
         network_info = learn_plant(run.run_dir, measured_pairs[-NETWORK_PLAYS:], model, reference_n=run.reference_n,
                                    offset_n=run.offset_n, v_max_v=run.v_max_v, stroke_m=run.stroke_limit_m(),
@@ -593,40 +736,18 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     else:
         disp_full = estimate_displacement(model, _padded(drive_full, horizon), force_full)
     # The gain: halved (down to lab.min_gain) once a play no longer improves the measured error by 5 %.
-    gain = float(info.get("gain", run.settings.learning_gain))
+    gain_step = float(info.get("gain", s.learning_gain))
     prev = history[-2].get("measured") if len(history) > 1 else None
     if prev is not None and metrics["rmse_full_level_n"] > 0.95 * float(prev["rmse_full_level_n"]):
-        gain = max(run.settings.min_gain, 0.5 * gain)
-    corr_step = correct(run, model, drive_full, force_full, disp_full, gain)
+        gain_step = max(s.min_gain, 0.5 * gain_step)
+    corr_step = correct(run, model, drive_full, force_full, disp_full, gain_step)
     t_qp = time.perf_counter() - t_qp0
 
-    # 6: the next level
-    limit = run.stroke_limit_m()
-    peak_now = float(np.max(np.abs(disp_full))) * level
-    stroke = run.model.params.stroke_m
-    reasons = []
-    if peak_now > stroke:
-        new_level = level * 0.9 * limit / peak_now
-        reasons.append(f"stroke exceeded in play {k} ({100 * peak_now:.2f} cm > {100 * stroke:g} cm): level lowered "
-                       f"to {new_level:.1%}")
-    elif pred_err > run.settings.max_prediction_error:
-        new_level = level
-        reasons.append(f"level held at {level:.0%}: the measured force differs from the prediction by "
-                       f"{pred_err:.0%} (above lab.max_prediction_error {run.settings.max_prediction_error:.0%})")
-    elif peak_now > limit:
-        new_level = level
-        reasons.append(f"level held at {level:.0%}: play {k} reached {100 * peak_now:.2f} cm, within the stroke but "
-                       f"beyond the planned {100 * limit:.2f} cm")
-    else:
-        new_level = min(1.0, level + run.settings.max_level_step)
-        reasons.append(f"level {'raised to' if new_level > level else 'kept at'} {new_level:.0%}: play {k} confirmed "
-                       f"the prediction within {pred_err:.0%} and stayed within the stroke")
-    peak_next = float(np.max(np.abs(corr_step.displacement_m)))
-    if new_level * peak_next > limit * (1.0 + 1e-6):
-        lowered = limit / peak_next
-        reasons.append(f"level {new_level:.0%} lowered to {lowered:.1%}: the corrected drive is predicted to reach "
-                       f"{100 * peak_next:.2f} cm at 100 % (planned limit {100 * limit:.2f} cm)")
-        new_level = lowered
+    # 6: the next level, then the shared check on the model and the corners (lowering it where needed)
+    new_level, reasons = _next_level(run, k, level, disp_full, pred_err)
+    next_check = run.check_drive(model, corr_step.drive_v, new_level, drive_full, disp_full)
+    new_level = _lowered(run, next_check, new_level, reasons)
+    metrics.update(_convergence(run, history, metrics, model))
     metrics["step_s"] = (t_checks - t_start) + t_qp
     metrics["qp_s"] = corr_step.qp_s
 
@@ -644,19 +765,87 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     atomic_write_json(d / "measured.json", dict(metrics, refit=refit_info, network=network_info))
     nxt = _write_play(run, k + 1, new_level, corr_step.drive_v, corr_step.force_n, corr_step.displacement_m,
                       {"source": f"correction of play {k}", "model": "refit" if refit_info.get("used") else "nominal",
-                       "reasons": reasons, "qp_status": corr_step.status, "gain": gain})
+                       "reasons": reasons, "qp_status": corr_step.status, "gain": gain_step}, model,
+                      drive_full, disp_full)
     write_status(run)
     return {"already": False, "play": k, "measured": metrics, "refit": refit_info, "next": nxt}
 
 
-def pairs_before(run: LabRun, earlier: list[dict[str, Any]], count: int) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The measured ``(drive_v, force_n)`` pairs (drive and covered run-out) of the latest ``count`` earlier plays."""
-    pairs = []
-    for h in earlier[-count:] if count > 0 else []:
-        pd = run.play_dir(h["play"])
-        mm = read_csv(pd / "measured.csv")
-        pairs.append((_padded(read_drive(pd / "drive.csv"), mm["force_n"].size), np.asarray(mm["force_n"])))
-    return pairs
+def _next_level(run: LabRun, k: int, level: float, disp_full: np.ndarray, pred_err: float) -> tuple[float, list[str]]:
+    """Up by ``max_level_step`` when play ``k`` confirmed the prediction and kept the stroke, else held or lowered."""
+    s = run.settings
+    limit = run.stroke_limit_m()
+    peak_now = float(np.max(np.abs(disp_full))) * level
+    stroke = run.model.params.stroke_m
+    if peak_now > stroke:
+        new_level = level * 0.9 * limit / peak_now
+        return new_level, [f"stroke exceeded in play {k} ({100 * peak_now:.2f} cm > {100 * stroke:g} cm): level "
+                           f"lowered to {new_level:.1%}"]
+    if pred_err > s.max_prediction_error:
+        return level, [f"level held at {level:.0%}: the measured force differs from the prediction by {pred_err:.0%} "
+                       f"(above lab.max_prediction_error {s.max_prediction_error:.0%})"]
+    if peak_now > limit * (1 + checks.CHECK_TOLERANCE):
+        return level, [f"level held at {level:.0%}: play {k} reached {100 * peak_now:.2f} cm, within the stroke but "
+                       f"beyond the planned {100 * limit:.2f} cm"]
+    new_level = min(1.0, level + s.max_level_step)
+    return new_level, [f"level {'raised to' if new_level > level else 'kept at'} {new_level:.0%}: play {k} confirmed "
+                       f"the prediction within {pred_err:.0%} and stayed within the stroke"]
+
+
+def _measured_force(run: LabRun, k: int) -> np.ndarray:
+    """Play ``k``'s measured force as the loop took it (its ``measured.csv``), N."""
+    return np.asarray(read_csv(run.play_dir(k) / "measured.csv")["force_n"])
+
+
+def _convergence(run: LabRun, history: list[dict[str, Any]], metrics: dict[str, Any],
+                 model: ShakerModel) -> dict[str, Any]:
+    """The current model's own optimum, the measured RMSE's ratio to it, and whether the loop has converged.
+
+    Converged: three plays at 100 % in a row whose measured RMSE fell by less than ``lab.converged_tolerance``
+    over the last two (what is left is the noise and the model's mismatch, not the drive).
+    """
+    optimum = model_optimum_rmse_n(run, model)
+    series = [(float(h["level"]), float(h["measured"]["rmse_full_level_n"])) for h in history[:-1] if "measured" in h]
+    series.append((float(metrics["level"]), float(metrics["rmse_full_level_n"])))
+    last = series[-3:]
+    converged = (len(last) == 3 and all(lv >= 1.0 - 1e-9 for lv, _ in last)
+                 and last[-1][1] >= (1.0 - run.settings.converged_tolerance) * min(last[0][1], last[1][1]))
+    return {"model_optimum_rmse_n": optimum, "ratio_to_model_optimum": metrics["rmse_full_level_n"] / optimum
+            if optimum > 0 else None, "converged": bool(converged)}
+
+
+#: the current model's optimum is solved again only when a parameter moved more than this (relative)
+OPTIMUM_REUSE_REL = 0.01
+OPTIMUM_NAME = "optimum.json"
+
+
+def model_optimum_rmse_n(run: LabRun, model: ShakerModel) -> float:
+    """The constrained optimum of ``model`` on the reference (the loop's bounds), N; cached in ``lab/optimum.json``.
+
+    One QP (about as long as a correction step): solved again only when the model moved more than
+    :data:`OPTIMUM_REUSE_REL` in a parameter or half a sample in latency since the cached one.
+    """
+    from shaker_env.qp import solve_optimal
+
+    path = run.lab_dir / OPTIMUM_NAME
+    try:
+        cached = json.loads(path.read_text()) if path.is_file() else None
+    except (OSError, json.JSONDecodeError):
+        cached = None
+    p = model.params
+    if isinstance(cached, dict) and isinstance(cached.get("params"), dict):
+        c = cached["params"]
+        try:
+            same = all(abs(getattr(p, f) / float(c[f]) - 1.0) <= OPTIMUM_REUSE_REL
+                       for f in ("k_a_n_per_v", "omega_a_rad_s", "xi_a", "epsilon_rad_s")) and \
+                abs(p.latency_s - float(c["latency_s"])) * run.fs_hz <= 0.5
+        except (KeyError, TypeError, ValueError, ZeroDivisionError):
+            same = False
+        if same:
+            return float(cached["rmse_n"])
+    sol = solve_optimal(model, run.target_n, v_max_v=run.v_max_v, stroke_m=run.stroke_limit_m(), tolerance=1e-4)
+    atomic_write_json(path, {"params": p.to_dict(), "rmse_n": sol.rmse_n})
+    return float(sol.rmse_n)
 
 
 def _padded(drive_v: np.ndarray, n_total: int) -> np.ndarray:
@@ -693,6 +882,8 @@ def status_rows(run: LabRun) -> list[dict[str, Any]]:
             "e": m.get("e"), "c": m.get("c"), "opr_pct": m.get("opr_pct"),
             "peak_displacement_m": m.get("peak_displacement_m"), "lag_ms": m.get("lag_ms"),
             "prediction_error": m.get("prediction_error"), "reasons": info.get("reasons", []),
+            "model_optimum_rmse_n": m.get("model_optimum_rmse_n"), "ratio_to_model_optimum": m.get("ratio_to_model_optimum"),
+            "converged": m.get("converged"), "warnings": m.get("warnings", []),
         })
     return rows
 
@@ -700,9 +891,11 @@ def status_rows(run: LabRun) -> list[dict[str, Any]]:
 def write_status(run: LabRun) -> dict[str, Any]:
     """``lab/status.json``, ``lab/report.md``, ``lab/rmse_per_play.png`` and ``lab/lab.rrd`` from the play folders."""
     rows = status_rows(run)
+    done = [r for r in rows if r["rmse_n"] is not None]
     doc = {"run_dir": str(run.run_dir.resolve()), "experiment": run.config.name, "fs_hz": run.fs_hz,
            "v_max_v": run.v_max_v, "stroke_limit_m": run.stroke_limit_m(), "plays": rows,
-           "settings": run.settings.model_dump()}
+           "converged": bool(done and done[-1]["converged"]), "stop": stop_advice(done),
+           "limits": run.limits, "settings": run.settings.model_dump()}
     atomic_write_json(run.lab_dir / STATUS_NAME, doc)
     atomic_write_text(run.lab_dir / "report.md", report_markdown(run, rows))
     if run.config.output.figures and any(r["rmse_n"] is not None for r in rows):
@@ -712,18 +905,33 @@ def write_status(run: LabRun) -> dict[str, Any]:
     return doc
 
 
+def stop_advice(done: list[dict[str, Any]]) -> str:
+    """One line: whether to keep playing, from the measured plays' RMSE, the model's optimum and convergence."""
+    if not done:
+        return "no play measured yet"
+    last = done[-1]
+    floor = last.get("model_optimum_rmse_n")
+    where = (f"play {last['play']}: {last['rmse_full_level_n']:.3f} N at 100 %"
+             + (f", {last['ratio_to_model_optimum']:.3f} x the current model's optimum ({floor:.3f} N)"
+                if floor else ""))
+    if last.get("converged"):
+        return f"converged ({where}): the measured error has stopped falling; stop playing"
+    return f"not converged yet ({where}): play the next drive"
+
+
 def table(rows: list[dict[str, Any]]) -> str:
     """The plays as a Markdown table."""
     def f(v: Any, spec: str) -> str:
         return "–" if v is None else format(v, spec)
 
-    lines = ["| play | level | model | RMSE (N) | RMSE at 100 % (N) | r | e | c | OPR (%) | peak x (cm) | lag (ms) | predicted peak x (cm) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| play | level | model | RMSE (N) | RMSE at 100 % (N) | / model's optimum | r | e | c | OPR (%) | peak x (cm) "
+             "| lag (ms) | predicted peak x (cm) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         px = None if r["peak_displacement_m"] is None else 100 * r["peak_displacement_m"]
         pp = None if r["predicted_peak_displacement_m"] is None else 100 * r["predicted_peak_displacement_m"]
         lines.append(f"| {r['play']} | {r['level']:.0%} | {r['model']} | {f(r['rmse_n'], '.3f')} | "
-                     f"{f(r['rmse_full_level_n'], '.3f')} | {f(r['r'], '.3f')} | {f(r['e'], '.3f')} | {f(r['c'], '.3f')} | "
+                     f"{f(r['rmse_full_level_n'], '.3f')} | {f(r.get('ratio_to_model_optimum'), '.3f')} | {f(r['r'], '.3f')} | {f(r['e'], '.3f')} | {f(r['c'], '.3f')} | "
                      f"{f(r['opr_pct'], '.1f')} | {f(px, '.2f')} | {f(r['lag_ms'], '+.1f')} | {f(pp, '.2f')} |")
     return "\n".join(lines)
 
@@ -733,7 +941,9 @@ def report_markdown(run: LabRun, rows: list[dict[str, Any]]) -> str:
     out = [f"# Lab loop: {run.config.name}", "",
            f"Run: `{run.run_dir}`; drive bound {run.v_max_v:g} V; planned stroke {100 * run.stroke_limit_m():.2f} cm "
            f"of +-{100 * run.model.params.stroke_m:g} cm. Measured RMSE against the reference at the play's level "
-           "(offset least-squares); 'at 100 %' divides by the level.", "", table(rows), "", "## Why each level", ""]
+           "(offset least-squares); 'at 100 %' divides by the level.", "",
+           f"**{stop_advice([r for r in rows if r['rmse_n'] is not None])}**", "", table(rows), "",
+           "## Why each level", ""]
     for r in rows:
         out += [f"- play {r['play']}: " + "; ".join(r["reasons"])]
     if (run.lab_dir / "rmse_per_play.png").exists():

@@ -132,10 +132,14 @@ def main(argv: list[str] | None = None) -> int:
                       f" (predicted peak displacement {100 * nxt['predicted_peak_displacement_m']:.2f} cm)")
                 for reason in nxt["reasons"]:
                     print(f"  {reason}")
+                for warning in m.get("warnings", []):
+                    print(f"warning: {args.measured}: {warning}", file=sys.stderr)
+                print(lab.stop_advice([{**m, "play": res["play"]}]))
                 return 0
             if args.verb == "status":
                 doc = lab.status(args.run_dir)
                 print(lab.table(doc["plays"]))
+                print(doc["stop"])
                 return 0
             return simulate(args)
         except lab.LabError as exc:

@@ -663,7 +663,8 @@ class TimeFit:
 
 def fit_time_domain(drives_v: Sequence[np.ndarray], forces_n: Sequence[np.ndarray], fs_hz: float,
                     start: ShakerParams, *, fit_latency: bool = True,
-                    max_latency_s: float = MAX_FIT_LATENCY_S) -> TimeFit:
+                    max_latency_s: float = MAX_FIT_LATENCY_S,
+                    region: tuple[ShakerParams, float, float] | None = None) -> TimeFit:
     """Fit K_A, omega_A, xi_A, eps (and the latency) to measured (drive, force) pairs in the time domain.
 
     Where :func:`fit_params` needs a broadband test, this uses whatever was played (e.g. the lab
@@ -678,6 +679,8 @@ def fit_time_domain(drives_v: Sequence[np.ndarray], forces_n: Sequence[np.ndarra
         start: the parameters to start from (and to copy the rest from).
         fit_latency: also fit ``latency_s`` (within 0 .. ``max_latency_s``).
         max_latency_s: the latency's upper bound, s.
+        region: ``(center, rel, latency_s)``: keep each of K_A, omega_A, xi_A, eps within ``1 +- rel`` of
+            ``center``'s and the latency within ``+- latency_s`` of its (default: within 3 x of ``start``).
     """
     pairs = [(np.asarray(v, dtype=float), np.asarray(f, dtype=float)) for v, f in zip(drives_v, forces_n)]
     if not pairs or any(v.shape != f.shape or v.ndim != 1 or v.size < 16 for v, f in pairs):
@@ -708,6 +711,12 @@ def fit_time_domain(drives_v: Sequence[np.ndarray], forces_n: Sequence[np.ndarra
         theta0[4] = grid[int(np.argmin(costs))]
     lo = np.append(theta0[:4] - math.log(3.0), 0.0)
     hi = np.append(theta0[:4] + math.log(3.0), max(max_lat, 1e-9))
+    if region is not None:
+        center, rel, lat_window = region
+        c = np.log([center.k_a_n_per_v, center.omega_a_rad_s, center.xi_a, center.epsilon_rad_s])
+        lo[:4], hi[:4] = c + math.log(1.0 - rel), c + math.log(1.0 + rel)
+        lo[4] = max(0.0, (center.latency_s - lat_window) * fs_hz)
+        hi[4] = max(min(max_lat, (center.latency_s + lat_window) * fs_hz), lo[4] + 1e-9)
     x0 = np.clip(theta0, lo + 1e-12, hi - 1e-12)
     free = slice(None) if fit_latency else slice(0, 4)
 
@@ -880,7 +889,9 @@ def check_distortion(record: ShakerTestRecord, fit: FitResult, frf: FRFEstimate)
     fs = record.fs_hz
     v_max = float(np.max(np.abs(record.voltage_v)))
     # The check must see the recorded drive, not the product's v_limit saturation.
-    lin = ShakerModel(ShakerParams(**{**p.to_dict(), "v_limit_v": max(p.v_limit_v, 1.001 * v_max)}),
+    unsaturated = max(p.v_limit_v, 1.001 * v_max)
+    lin = ShakerModel(ShakerParams(**{**p.to_dict(), "v_limit_v": unsaturated,
+                                      "amplifier_max_v": max(p.amplifier_max_v, unsaturated)}),
                       fs_hz=fs, stroke_mode="ignore")
     sim = lin.simulate(record.voltage_v)
     predicted = _delayed(sim.force_n, fit.delay_samples)
@@ -937,6 +948,7 @@ def check_distortion(record: ShakerTestRecord, fit: FitResult, frf: FRFEstimate)
             f"{frf.f_min_hz:g}-{frf.f_max_hz:g} Hz ({frf.n_unexcited_bins} bins where its PSD is far below its peak were "
             "not fitted): parameters acting outside that band (e.g. epsilon) are poorly determined, see their "
             "standard errors; a white-noise drive over the whole band identifies them")
+    msgs += class_warnings(p, src)
     d = fit.delay_samples
     if fit.delay_fitted and min(abs(d - b) for b in delay_bounds_samples(fs)) < 1e-3:
         msgs.append(
@@ -944,6 +956,36 @@ def check_distortion(record: ShakerTestRecord, fit: FitResult, frf: FRFEstimate)
             "convention, at the bound of the fitted range: the true delay may lie beyond it; check the DAQ timing "
             "or column alignment, or give the delay explicitly (--delay-samples)")
     return diag, msgs
+
+
+#: a fitted parameter this far from the model it is compared with (the APS 400's class by default) is named, relative
+CLASS_WARN_REL = 0.30
+#: gains of K_A a wrong unit gives (measured over true), and what it looks like
+K_UNIT_FACTORS: tuple[tuple[float, str], ...] = (
+    (1 / 9.80665, "the acceleration looks like g (K_A 9.8 x too small): declare it in m/s^2"),
+    (9.80665, "the acceleration looks 9.8 x too large (m/s^2 read as g?)"),
+    (1e-3, "the response looks 1000 x too small (kN, or km/s^2?)"),
+    (1e3, "the response looks 1000 x too large (mm/s^2 or mN?)"),
+)
+
+
+def class_warnings(params: ShakerParams, source: str, expected: ShakerParams | None = None) -> list[str]:
+    """Warnings for fitted parameters far (> :data:`CLASS_WARN_REL`) from ``expected`` (default: the APS 400's class),
+    naming the likely unit error where K_A is off by a units factor."""
+    ref = expected or ShakerParams()
+    what = "the model given" if expected is not None else "the APS 400's class"
+    far = []
+    for name in ("k_a_n_per_v", "omega_a_rad_s", "xi_a", "epsilon_rad_s"):
+        ratio = getattr(params, name) / getattr(ref, name)
+        if abs(ratio - 1.0) > CLASS_WARN_REL:
+            far.append(f"{name} {getattr(params, name):.4g} ({100 * (ratio - 1):+.0f} %)")
+    if not far:
+        return []
+    k_ratio = params.k_a_n_per_v / ref.k_a_n_per_v
+    hint = next((text for factor, text in K_UNIT_FACTORS if text and abs(np.log(k_ratio / factor)) < np.log(1.6)), "")
+    return [f"{source}: fitted {', '.join(far)} far from {what}" + (f": {hint}" if hint else
+            ": check the units and sensitivities of the test's columns (force in N or acceleration in m/s^2, "
+            "drive in V)")]
 
 
 def identify(

@@ -71,7 +71,8 @@ class Runout:
     """The free response after a drive ends and the DAQ holds 0 V.
 
     Attributes:
-        start_state: the state ``[x (m), v (m/s), a (m/s^2)]`` the drive ends in.
+        start_state: the state the drive ends in: ``[x (m), v (m/s), a (m/s^2)]`` then, with a latency,
+            the drive samples still in the delay line (V).
         force_n: force on the structure during the run-out, N (sample ``k`` is ``k + 1`` samples after the end).
         displacement_m: moving-mass displacement during the run-out, m.
         fs_hz: sampling rate, Hz.
@@ -99,7 +100,7 @@ class Runout:
 
     def summary(self) -> dict[str, float]:
         """The JSON-ready fields ``metrics.json`` reports (``runout_*`` and ``end_*``)."""
-        x, v, a = (float(s) for s in self.start_state)
+        x, v, a = (float(s) for s in self.start_state[:3])
         return {
             "runout_s": float(self.duration_s),
             "runout_peak_force_n": self.peak_force_n,
@@ -107,6 +108,8 @@ class Runout:
             "end_displacement_m": x,
             "end_velocity_m_s": v,
             "end_acceleration_m_s2": a,
+            # the delay line's share of the run-out: drive still on its way to the coil when the DAQ stops
+            "end_pending_voltage_v": float(np.max(np.abs(self.start_state[3:]))) if self.start_state.size > 3 else 0.0,
         }
 
 

@@ -18,6 +18,8 @@ import yaml
 NON_NEGATIVE_FIELDS: tuple[str, ...] = ("latency_s",)
 #: the largest dead time a DAQ plausibly has, s (identify fits up to this)
 MAX_LATENCY_S = 0.05
+#: the APS 400 amplifier's input range, V: the hard bound on every drive unless ``amplifier_max_v`` is raised
+APS400_AMPLIFIER_MAX_V = 5.0
 #: the key of the 1-sigma uncertainties ``identify`` writes beside the parameters (read by :func:`read_uncertainty`)
 UNCERTAINTY_KEY = "uncertainty"
 
@@ -35,10 +37,13 @@ class ShakerParams:
         epsilon_rad_s: low-pass pole epsilon in rad/s.
         moving_mass_kg: reaction (moving) mass in kg; force = moving mass x acceleration.
         stroke_m: half stroke in m; the moving mass must stay within +-stroke_m.
-        v_limit_v: amplifier input limit in V; drives are saturated at +-v_limit_v.
+        v_limit_v: amplifier input limit in V; drives are saturated at +-v_limit_v (at most ``amplifier_max_v``).
         latency_s: the DAQ's output-to-input dead time beyond the one sample of a simultaneously sampling
             DAQ, s (>= 0, fractional samples allowed): the drive reaches the shaker this much later than the
             model's sample convention says. ``identify`` fits it (its delay minus one sample).
+        amplifier_max_v: the amplifier input's hard bound, V (the APS 400's 5 V). No voltage setting
+            (``v_limit_v``, any method's ``v_max``) may exceed it; raising it is one deliberate key that
+            every run then warns about (:func:`amplifier_warning`), never a typo away.
     """
 
     k_a_n_per_v: float = 4113.0
@@ -49,6 +54,7 @@ class ShakerParams:
     stroke_m: float = 0.08
     v_limit_v: float = 5.0
     latency_s: float = 0.0
+    amplifier_max_v: float = APS400_AMPLIFIER_MAX_V
 
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
@@ -64,6 +70,18 @@ class ShakerParams:
         if self.latency_s > MAX_LATENCY_S:
             raise ValueError(f"ShakerParams.latency_s: expected at most {MAX_LATENCY_S:g} s (a DAQ's dead time), "
                              f"got {self.latency_s!r}")
+        if self.v_limit_v > self.amplifier_max_v:
+            raise ValueError(f"ShakerParams.v_limit_v: {self.v_limit_v:g} V is beyond the amplifier input's hard bound "
+                             f"amplifier_max_v = {self.amplifier_max_v:g} V; raise amplifier_max_v deliberately "
+                             "only if your amplifier takes more")
+
+    def amplifier_warning(self) -> str | None:
+        """The line every run prints when ``amplifier_max_v`` was raised above the APS 400's 5 V (else ``None``)."""
+        if self.amplifier_max_v <= APS400_AMPLIFIER_MAX_V:
+            return None
+        return (f"shaker.amplifier_max_v = {self.amplifier_max_v:g} V is above the APS 400 amplifier's "
+                f"{APS400_AMPLIFIER_MAX_V:g} V input: drives up to {self.v_limit_v:g} V will be handed out; make sure "
+                "your amplifier takes them")
 
     # -- derived quantities -------------------------------------------------------------------
     @property

@@ -43,8 +43,9 @@ def plant_for(run_dir, **spec):
 def test_loop_lowers_the_measured_error_on_a_10pct_plant_and_keeps_the_stroke(run_dir):
     plant = plant_for(run_dir, mismatch_pct=10, seed=2, noise_force_n=1.0)
     rows = lab.simulate(run_dir, plant, 4, progress=False)
-    assert rows[0]["level"] == 0.5
-    assert [r["level"] for r in rows][-1] == 1.0
+    # the first play is lowered from 50 % until every corner of the +-25 % plausibility region keeps the stroke
+    assert rows[0]["level"] < 0.5
+    assert [r["level"] for r in rows][-1] >= 0.99  # full level, less what a corner needs where the stroke binds
     first_full = [r for r in rows if r["level"] == 1.0][0]
     assert rows[-1]["ratio"] < 1.15  # near the plant's own optimum after 4 plays
     assert rows[-1]["plant_rmse_n"] < 0.5 * rows[0]["plant_rmse_n"]
@@ -112,7 +113,7 @@ def test_shifted_resampled_and_longer_files_are_aligned(run_dir, tmp_path):
                                atol=0.05 * np.max(np.abs(meas.force_n)))
     res = lab.next_play(run_dir, path)
     # the same as the exact 1 kHz file would give (the lag is the model's phase error, a check, not the alignment)
-    exact = lab.score_play(run, 0.5, meas.force_n, meas.displacement_m, drive.size)
+    exact = lab.score_play(run, lab.plays(run)[0]["level"], meas.force_n, meas.displacement_m, drive.size)
     assert res["measured"]["rmse_n"] == pytest.approx(exact["rmse_n"], rel=0.05)
     assert abs(res["measured"]["lag_ms"]) <= 1e3 * run.settings.max_lag_s
     assert (run_dir / "lab" / "play02" / "drive.csv").is_file()
@@ -194,10 +195,13 @@ def test_interrupted_loop_resumes_and_next_is_idempotent(run_dir, tmp_path):
     assert lab.next_play(run_dir, daq1)["already"] is True
 
 
-def test_first_level_is_lowered_where_a_robust_corner_would_leave_the_stroke(run_dir):
-    info = lab.init(run_dir, level=1.0, overrides=["robust.mismatch_pct=10"])
+def test_first_level_is_lowered_where_a_corner_would_leave_the_stroke(run_dir):
+    info = lab.init(run_dir, level=1.0)
     assert info["level"] < 1.0 and any("lowered" in r for r in info["reasons"])
-    assert info["robust_peak_displacement_m"] <= 0.08 - 0.004 + 1e-9
+    check = info["check"]
+    assert check["models_checked"] == 1 + 16  # the model and the corners of the plausibility region
+    assert check["worst_peak_displacement_m"] <= 0.999 * 0.08 + 1e-9
+    assert check["model_peak_displacement_m"] <= 0.08 - 0.004 + 1e-9
 
 
 def test_lock_names_the_holder(run_dir):

@@ -1,0 +1,423 @@
+"""What a lab step must pass before the loop learns from a measurement or hands out a drive.
+
+Each check is a function with one reason: it returns nothing, or raises :class:`LabError` with one line
+saying what the measurement looks like and what to do (the loop then writes nothing and the level is
+never raised on such a play). ``lab next`` (:func:`ilc_trainer.lab._step`) calls them in this order:
+
+=========================  ===================================================================================
+check                      refuses
+=========================  ===================================================================================
+:func:`check_overrides`    ``--set`` of anything but ``lab.*``, ``output.*``, ``daq.*`` (and, at ``lab next``,
+                           the limits frozen at ``lab init``)
+:func:`check_frozen`       a reference, shaker or limit that changed since ``lab init`` (``lab/limits.json``)
+:func:`check_time_column`  a time column in ms or µs; a file sampled too slowly for the drive's band
+:func:`check_channel`      a dead channel (flat, constant, all zeros, a few levels); clipping at either side
+:func:`check_units`        a channel whose gain against the prediction is a units factor (g, k, m) or inverted
+:func:`check_right_play`   the recording of an earlier play (judged by gain and shape against its measurement)
+:func:`check_amplitude`    a force more than 3 x either way of the prediction
+:func:`check_refit`        a refit outside the plausibility region (``lab.max_refit_pct``,
+                           ``lab.max_refit_latency_s``) around the run's shaker
+:func:`check_abort`        a force beyond ``lab.abort_force_factor`` x the reference's peak; an RMSE that grew
+                           by ``lab.abort_rmse_growth`` two plays in a row
+=========================  ===================================================================================
+
+:func:`drive_check` is the one check every drive the loop writes passes (and ``export --play N``
+repeats): the voltage bound, and the stroke over drive and run-out on the loop's current model and on
+the corners of the plausibility region around the run's shaker, predicted from the measured state.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shaker_env.io import atomic_write_json
+from shaker_env.model import ShakerModel
+from shaker_env.params import ShakerParams
+
+#: sections ``lab init|next --set`` may change (the limits, the reference and the methods are the run's)
+SET_SECTIONS: tuple[str, ...] = ("lab", "output", "daq")
+#: ``lab.*`` keys frozen at ``lab init`` (``lab/limits.json``); ``lab next --set`` refuses them
+FROZEN_LAB_KEYS: tuple[str, ...] = ("v_max", "stroke_margin_m", "max_refit_pct", "max_refit_latency_s")
+LIMITS_NAME = "limits.json"
+#: a channel with at most this many distinct values is dead or quantised beyond use
+MIN_LEVELS = 8
+#: a channel at its own maximum (or minimum) for this long is clipped, s (and at least CLIP_RUN_SAMPLES samples)
+CLIP_RUN_S = 0.002
+CLIP_RUN_SAMPLES = 5
+#: the file must sample at least this many times the band holding 99.9 % of the reference's power
+RATE_PER_BAND = 4.0
+#: unit factors a wrong declaration gives, per channel: (measured over true, what it looks like, the fix)
+UNIT_FACTORS: dict[str, tuple[tuple[float, str, str], ...]] = {
+    "force": (
+        (1 / 9.80665, "the acceleration looks like g: 9.8 x too small", "declare the column's unit (daq.units: g)"),
+        (9.80665, "the force looks 9.8 x too large (declared g, but in m/s^2?)", "check the column's unit"),
+        (1e-3, "the force looks 1000 x too small (kN, or km/s^2?)", "declare the column's unit (N, m/s^2)"),
+        (1e3, "the force looks 1000 x too large (mN, or mm/s^2?)", "declare the column's unit (N, m/s^2)"),
+    ),
+    "displacement": (
+        (1e3, "the displacement looks like mm: 1000 x too large", "declare the column's unit (daq.units: mm)"),
+        (1e2, "the displacement looks like cm: 100 x too large", "declare the column's unit (cm)"),
+        (1e6, "the displacement looks like µm: 10^6 x too large", "declare the column's unit (µm)"),
+        (1e-3, "the displacement looks 1000 x too small (km?)", "declare the column's unit (m)"),
+    ),
+}
+#: a gain within this factor of a unit factor is named as that factor
+UNIT_MATCH = 1.6
+
+
+class LabError(ValueError):
+    """A lab step cannot be taken; the message names the file and what is wrong. Nothing was written."""
+
+
+def longest_run(mask: np.ndarray) -> int:
+    """Length of the longest run of ``True`` in ``mask``."""
+    if not mask.any():
+        return 0
+    padded = np.concatenate([[0], mask.astype(np.int8), [0]])
+    edges = np.flatnonzero(np.diff(padded))
+    return int(np.max(edges[1::2] - edges[::2]))
+
+
+# -- settings ----------------------------------------------------------------------------------
+def check_overrides(overrides: list[str] | tuple[str, ...], verb: str) -> None:
+    """Refuse ``--set`` keys outside :data:`SET_SECTIONS` (and, for ``lab next``, :data:`FROZEN_LAB_KEYS`)."""
+    refused, frozen = [], []
+    for item in overrides:
+        key = item.split("=", 1)[0].strip()
+        section = key.split(".", 1)[0]
+        if section not in SET_SECTIONS:
+            refused.append(key)
+        elif verb == "lab next" and section == "lab" and key.split(".", 1)[-1] in FROZEN_LAB_KEYS:
+            frozen.append(key)
+    if refused:
+        raise LabError(f"{verb} --set: {', '.join(refused)} cannot be changed in the lab (only "
+                       f"{', '.join(s + '.*' for s in SET_SECTIONS)}): the shaker, the reference, the robust region "
+                       "and the method are the run's; make a new run for other values")
+    if frozen:
+        raise LabError(f"lab next --set: {', '.join(frozen)} was frozen at lab init ({LIMITS_NAME}); "
+                       "start a new lab folder (a new run directory) for other limits")
+
+
+# -- frozen limits -----------------------------------------------------------------------------
+def limits_document(params: ShakerParams, reference_sha256: str, v_max_v: float, stroke_limit_m: float,
+                    settings: Any) -> dict[str, Any]:
+    """What ``lab init`` freezes: the shaker, the reference's hash, the voltage and stroke bounds, the region."""
+    return {"reference_sha256": reference_sha256, "shaker": params.to_dict(), "v_max_v": float(v_max_v),
+            "amplifier_max_v": params.amplifier_max_v, "stroke_m": params.stroke_m,
+            "stroke_margin_m": float(settings.stroke_margin_m), "stroke_limit_m": float(stroke_limit_m),
+            "max_refit_pct": float(settings.max_refit_pct),
+            "max_refit_latency_s": float(settings.max_refit_latency_s)}
+
+
+def write_limits(lab_dir: Path, doc: dict[str, Any]) -> None:
+    """``lab/limits.json`` (written once, by ``lab init``)."""
+    atomic_write_json(lab_dir / LIMITS_NAME, doc)
+
+
+def read_limits(lab_dir: Path) -> dict[str, Any] | None:
+    """The frozen limits, or ``None`` for a lab folder made before they were frozen."""
+    path = lab_dir / LIMITS_NAME
+    if not path.is_file():
+        return None
+    try:
+        doc = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise LabError(f"{path}: cannot be read ({exc}); the lab's limits are unknown, nothing is played") from None
+    if not isinstance(doc, dict) or "v_max_v" not in doc or "stroke_limit_m" not in doc:
+        raise LabError(f"{path}: not a limits file of this project")
+    return doc
+
+
+def check_frozen(doc: dict[str, Any], params: ShakerParams, reference_sha256: str,
+                 reference_matches: Any) -> None:
+    """Refuse a shaker or reference that changed since ``lab init``.
+
+    ``reference_matches()`` decides a hash difference within a tolerance (the same samples regenerated on
+    another CPU differ in the last bits): only a different force is refused.
+    """
+    for key, value in doc["shaker"].items():
+        now = getattr(params, key, None)
+        if now is None or abs(float(now) - float(value)) > 1e-9 * max(abs(float(value)), 1e-12):
+            raise LabError(f"the run's shaker changed since lab init: {key} is {now} now, {value} in "
+                           f"{LIMITS_NAME}; the plays were made for the shaker frozen there")
+    if doc["reference_sha256"] != reference_sha256 and not reference_matches():
+        raise LabError(f"the reference changed since lab init (its content hash differs from {LIMITS_NAME}): "
+                       "the plays are scored against the reference frozen there; restore it or start a new run")
+
+
+# -- the file's time column and rate -----------------------------------------------------------
+def band_hz(signal: np.ndarray, fs_hz: float, share: float = 0.999) -> float:
+    """The frequency below which ``share`` of the signal's power lies, Hz."""
+    spec = np.abs(np.fft.rfft(signal - signal.mean())) ** 2
+    total = float(spec.sum())
+    if total <= 0:
+        return 0.0
+    k = int(np.searchsorted(np.cumsum(spec) / total, share))
+    return float(np.fft.rfftfreq(signal.size, 1.0 / fs_hz)[min(k, spec.size - 1)])
+
+
+def check_time_column(source: str, t_s: np.ndarray, n_drive: int, reference_n: np.ndarray, fs_hz: float) -> float:
+    """The file's rate from its time column (row count over the span); refuse ms/µs times and a rate too slow
+    for the reference's band (the force the loop scores; the drive's own content above it is the noise's)."""
+    span = float(t_s[-1] - t_s[0])
+    duration = (n_drive - 1) / fs_hz
+    for factor, unit in ((1e3, "ms"), (1e6, "µs")):
+        if span > 0.5 * factor * duration and span < 20 * factor * duration:
+            raise LabError(f"{source}: the time column spans {span:.6g} 's' for a {duration:.4g} s drive: it looks "
+                           f"like {unit}; write t_s in seconds (or declare the column's unit)")
+    file_fs = (t_s.size - 1) / span if span > 0 else 0.0
+    need = RATE_PER_BAND * band_hz(reference_n, fs_hz)
+    if file_fs < need:
+        raise LabError(f"{source}: sampled at {file_fs:.4g} Hz, but the reference has content up to "
+                       f"{need / RATE_PER_BAND:.4g} Hz: record at {need:.4g} Hz or more")
+    return file_fs
+
+
+# -- channels ----------------------------------------------------------------------------------
+def dead_reason(values: np.ndarray) -> str | None:
+    """Why a channel carries no signal (all zeros, constant, a few levels), or ``None``."""
+    peak = float(np.max(np.abs(values))) if values.size else 0.0
+    if peak == 0.0:
+        return "reads all zeros"
+    if float(np.ptp(values)) <= 1e-9 * peak:
+        return f"is constant ({values[0]:.6g})"
+    levels = np.unique(values).size
+    if levels <= MIN_LEVELS:
+        return f"takes only {levels} distinct values (a dead, frozen or mis-ranged sensor)"
+    return None
+
+
+def clipped_reason(values: np.ndarray, file_fs_hz: float) -> str | None:
+    """Why a channel is clipped (a run at its own maximum or its own minimum), or ``None``."""
+    need = max(CLIP_RUN_SAMPLES, int(round(CLIP_RUN_S * file_fs_hz)))
+    span = float(np.ptp(values))
+    for side, extreme in (("maximum", float(np.max(values))), ("minimum", float(np.min(values)))):
+        run = longest_run(np.abs(values - extreme) <= 1e-9 * span)
+        if run >= need:
+            return (f"is clipped: {run} consecutive samples at its {side} {extreme:.6g} (the DAQ's range was "
+                    "exceeded); lower the range's gain or the level and play again")
+    return None
+
+
+def check_channel(source: str, label: str, values: np.ndarray, file_fs_hz: float) -> None:
+    """Refuse a dead or clipped channel."""
+    reason = dead_reason(values) or clipped_reason(values, file_fs_hz)
+    if reason:
+        raise LabError(f"{source}: {label} {reason}")
+
+
+# -- gain, sign and the right play -------------------------------------------------------------
+def ls_gain(measured: np.ndarray, predicted: np.ndarray) -> float:
+    """The least-squares gain ``g`` of ``measured ~ g predicted`` (zero-mean parts)."""
+    a = measured - measured.mean()
+    b = predicted - predicted.mean()
+    den = float(b @ b)
+    return float(a @ b) / den if den > 0 else 0.0
+
+
+def rms_ratio(measured: np.ndarray, predicted: np.ndarray) -> float:
+    """RMS of ``measured`` over RMS of ``predicted`` (zero-mean parts): a gain that a phase error does not lower."""
+    den = float(np.std(predicted))
+    return float(np.std(measured)) / den if den > 0 else float("inf")
+
+
+def unit_hint(gain: float, channel: str = "force") -> tuple[str, str] | None:
+    """``(what it looks like, what to do)`` when ``gain`` (measured over predicted ``channel``, ``force`` or
+    ``displacement``: the RMS ratio, signed by the correlation) is near a units factor or negative, else ``None``."""
+    if gain < 0:
+        return (f"the {channel} sensor looks inverted (measured {gain:.2f} x the prediction)",
+                "check the sensor's sign or its wiring")
+    for factor, looks, fix in UNIT_FACTORS[channel]:
+        if gain > 0 and abs(np.log(gain / factor)) < np.log(UNIT_MATCH):
+            return (f"{looks} (measured {gain:.3g} x the prediction)", fix)
+    return None
+
+
+def check_units(source: str, gain: float, channel: str = "force") -> None:
+    """Refuse a channel whose gain against the prediction is a units factor or negative (:func:`unit_hint`)."""
+    hint = unit_hint(gain, channel)
+    if hint:
+        raise LabError(f"{source}: {hint[0]}; {hint[1]}")
+
+
+#: no shaker in the plausibility region gives a measured force this many times (or this share of) the prediction's RMS
+MAX_AMPLITUDE_RATIO = 3.0
+
+
+def check_amplitude(source: str, ratio: float) -> None:
+    """Refuse a force whose RMS is beyond :data:`MAX_AMPLITUDE_RATIO` either way of the prediction's."""
+    if not 1.0 / MAX_AMPLITUDE_RATIO <= ratio <= MAX_AMPLITUDE_RATIO:
+        raise LabError(f"{source}: the measured force's RMS is {ratio:.3g} x the prediction's (no shaker in the "
+                       "plausibility region gives more than 3 x either way): check the sensor's sensitivity and units")
+
+
+def check_right_play(source: str, k: int, measured_n: np.ndarray, predicted_n: np.ndarray,
+                     earlier: dict[int, np.ndarray]) -> None:
+    """Refuse the recording of an earlier play handed in as play ``k``'s.
+
+    The file is the earlier play's when it is clearly closer to that play's measurement than to this
+    play's prediction (RMS distance: gain and shape), and the two can be told apart: they differ by more
+    than the file differs from the earlier measurement. A converged loop, whose consecutive plays are
+    nearly the same, cannot be told apart and passes.
+    """
+    n = min(measured_n.size, predicted_n.size)
+    e_k = float(np.sqrt(np.mean((measured_n[:n] - predicted_n[:n]) ** 2)))
+    for j, force_j in earlier.items():
+        m = min(n, force_j.size)
+        e_j = float(np.sqrt(np.mean((measured_n[:m] - force_j[:m]) ** 2)))
+        apart = float(np.sqrt(np.mean((predicted_n[:m] - force_j[:m]) ** 2)))
+        if e_j < 0.8 * e_k and apart > e_j:
+            raise LabError(f"{source}: this looks like the recording of play {j}, not play {k}: it differs from "
+                           f"play {j}'s measurement by {e_j:.3g} N RMS and from play {k}'s prediction by {e_k:.3g} N; "
+                           f"play play{k:02d}/drive.csv and hand in its recording")
+
+
+# -- the refit ---------------------------------------------------------------------------------
+def refit_outside(fit: ShakerParams, run: ShakerParams, max_pct: float, max_latency_s: float) -> list[str]:
+    """What puts a refit outside the plausibility region around the run's shaker (empty: inside)."""
+    from shaker_env.plant import PERTURBED_FIELDS
+
+    out = []
+    for name in PERTURBED_FIELDS:
+        change = 100.0 * (getattr(fit, name) / getattr(run, name) - 1.0)
+        if abs(change) > max_pct:
+            out.append(f"{name} {change:+.0f} %")
+    if abs(fit.latency_s - run.latency_s) > max_latency_s:
+        out.append(f"latency {1e3 * (fit.latency_s - run.latency_s):+.1f} ms")
+    return out
+
+
+#: a refit on the region's bound is refused when an unbounded fit explains the plays this much better
+REFIT_OUTSIDE_NRMSE = 1.5
+REFIT_OUTSIDE_NRMSE_ABS = 0.005
+
+
+def on_bound(fit: ShakerParams, run: ShakerParams, rel: float, latency_s: float) -> bool:
+    """Whether a bounded refit sits (within 0.5 % of the range) on a bound of the plausibility region."""
+    from shaker_env.plant import PERTURBED_FIELDS
+
+    for name in PERTURBED_FIELDS:
+        r = getattr(fit, name) / getattr(run, name) - 1.0
+        if abs(abs(r) - rel) < 0.005 * rel + 1e-9:
+            return True
+    return latency_s > 0 and abs(abs(fit.latency_s - run.latency_s) - latency_s) < 0.005 * latency_s
+
+
+def check_refit(source: str, outside: list[str], info: dict[str, Any], limits: dict[str, Any]) -> None:
+    """Refuse a measurement that only a shaker outside the plausibility region explains (``outside`` non-empty)."""
+    if outside:
+        raise LabError(f"{source}: only a shaker outside the plausibility region explains this measurement "
+                       f"({', '.join(outside)}; lab.max_refit_pct {limits['max_refit_pct']:g} %, "
+                       f"lab.max_refit_latency_s {limits['max_refit_latency_s']:g} s; model error "
+                       f"{info['nrmse_fit']:.3f} within it, {info['nrmse_unbounded']:.3f} outside): a units, "
+                       "sensitivity or sensor error? Nothing was learnt")
+
+
+# -- abort rules -------------------------------------------------------------------------------
+def check_abort(source: str, force_n: np.ndarray, target_at_level_n: np.ndarray, factor: float,
+                rmse_series: list[float], growth: float) -> None:
+    """Refuse to go on past a force beyond ``factor`` x the reference's peak, or an RMSE growing twice in a row."""
+    peak, ref_peak = float(np.max(np.abs(force_n))), float(np.max(np.abs(target_at_level_n)))
+    if ref_peak > 0 and peak > factor * ref_peak:
+        raise LabError(f"{source}: the measured force peaks at {peak:.4g} N, beyond lab.abort_force_factor {factor:g} "
+                       f"x the reference's {ref_peak:.4g} N at this level: the loop stops here; check the shaker, "
+                       "the structure and the sensors before playing again")
+    r = rmse_series[-3:]
+    if len(r) == 3 and r[1] > growth * r[0] and r[2] > growth * r[1]:
+        raise LabError(f"{source}: the measured RMSE grew two plays in a row ({r[0]:.4g} -> {r[1]:.4g} -> {r[2]:.4g} N "
+                       f"at 100 %, each by more than lab.abort_rmse_growth {growth:g}): the loop stops here; the model "
+                       "does not describe this shaker: identify it again")
+
+
+# -- the drive check ---------------------------------------------------------------------------
+@dataclass
+class DriveCheck:
+    """The shared check's answer for a drive at a level (see :func:`drive_check`)."""
+
+    peak_voltage_v: float
+    peaks_m: dict[str, float]
+    limit_m: float
+    stroke_m: float
+
+    @property
+    def worst(self) -> tuple[str, float]:
+        """The model with the largest peak and that peak, m."""
+        name = max(self.peaks_m, key=self.peaks_m.get)
+        return name, self.peaks_m[name]
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: what was checked and the result."""
+        name, peak = self.worst
+        return {"peak_voltage_v": self.peak_voltage_v, "models_checked": len(self.peaks_m),
+                "worst_model": name, "worst_peak_displacement_m": peak, "model_peak_displacement_m":
+                self.peaks_m.get("model"), "stroke_limit_m": self.limit_m, "stroke_m": self.stroke_m}
+
+
+def plausibility_models(params: ShakerParams, max_pct: float, fs_hz: float) -> list[ShakerModel]:
+    """The corners of the plausibility region around ``params`` (linear models)."""
+    from shaker_env.plant import PERTURBED_FIELDS, corner_models
+
+    return corner_models(ShakerModel(params, fs_hz=fs_hz, stroke_mode="ignore"),
+                         {name: max_pct / 100.0 for name in PERTURBED_FIELDS})
+
+
+def drive_check(model: ShakerModel, corners: list[ShakerModel], drive_v: np.ndarray, level: float,
+                base_drive_v: np.ndarray, base_displacement_m: np.ndarray, n_runout: int, v_max_v: float,
+                limit_m: float) -> DriveCheck:
+    """The peak voltage and displacements of ``level x drive_v`` predicted from a measured state.
+
+    The prediction on each model ``M`` is ``level (x_base + M (drive - base))`` over the drive, the recorded
+    run-out and ``n_runout`` more samples: ``x_base`` is the displacement the play of ``base_drive_v``
+    measured (both at full level; zeros for the offline drive's first play, whose prediction is then the
+    model's own). Nothing is clipped or scaled here; the caller lowers the level or refuses.
+    """
+    horizon = max(base_displacement_m.size, drive_v.size) + n_runout
+    delta = np.zeros(horizon)
+    delta[:drive_v.size] = drive_v
+    delta[:base_drive_v.size] -= base_drive_v
+    base = np.zeros(horizon)
+    base[:base_displacement_m.size] = base_displacement_m
+    peaks = {}
+    for name, m in [("model", model), *((f"corner{i:02d}", c) for i, c in enumerate(corners))]:
+        x = base + m.linear_twin().simulate(delta).displacement_m
+        peaks[name] = level * float(np.max(np.abs(x)))
+    return DriveCheck(level * float(np.max(np.abs(drive_v))), peaks, limit_m, model.params.stroke_m)
+
+
+#: a drive may exceed a bound by this share and still pass: the correction QP meets the stroke to ~5 µm
+#: (its tolerance), far inside ``lab.stroke_margin_m``
+CHECK_TOLERANCE = 1e-4
+
+
+def safe_level(check: DriveCheck, level: float, v_max_v: float) -> float:
+    """The largest level ``<= level`` at which the checked drive keeps ``|V| <= v_max_v``, the model within the
+    planned limit and every corner within 0.999 of the stroke (all scale with the level)."""
+    out = level
+    if check.peak_voltage_v > v_max_v * (1 + 1e-9):
+        out = min(out, level * v_max_v / check.peak_voltage_v)
+    model_peak = check.peaks_m["model"]
+    if model_peak > check.limit_m * (1 + CHECK_TOLERANCE):
+        out = min(out, level * check.limit_m / model_peak)
+    _, worst = check.worst
+    if worst > check.stroke_m * 0.999:
+        out = min(out, level * 0.999 * check.stroke_m / worst)
+    return out
+
+
+def passes(check: DriveCheck, v_max_v: float) -> str | None:
+    """Why the checked drive fails (``None``: it passes)."""
+    if check.peak_voltage_v > v_max_v * (1 + 1e-9):
+        return f"the drive would reach {check.peak_voltage_v:.4g} V (bound {v_max_v:g} V)"
+    if check.peaks_m["model"] > check.limit_m * (1 + CHECK_TOLERANCE):
+        return (f"the drive is predicted to reach {100 * check.peaks_m['model']:.2f} cm on the loop's model "
+                f"(planned limit {100 * check.limit_m:.2f} cm)")
+    name, worst = check.worst
+    if worst > check.stroke_m * 0.999 * (1 + 1e-9):
+        return (f"the drive is predicted to reach {100 * worst:.2f} cm on {name} of the plausibility region "
+                f"(stroke {100 * check.stroke_m:g} cm)")
+    return None

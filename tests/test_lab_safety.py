@@ -1,0 +1,370 @@
+"""The lab loop stays safe when the lab gets something wrong (issue 17): every fault refused in one line, the
+limits frozen at ``lab init``, the plausibility guard, the abort rules, and a property test over faulty plays."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import yaml
+from conftest import finished_run as make_run
+
+from ilc_trainer import lab, lab_checks
+from ilc_trainer.config import ConfigError, load_config
+from shaker_env.io import atomic_write_csv
+
+G = 9.80665
+CONFIG = {
+    "name": "safety", "seed": 1,
+    "reference": {"synthetic": "walking", "pace_hz": 2.0, "duration_s": 4.0, "seed": 5, "pad_samples": 500},
+    "robust": {"mismatch_pct": 0.0},
+    "output": {"rerun": "off", "figures": False},
+}
+
+
+@pytest.fixture(scope="module")
+def finished_run(tmp_path_factory):
+    return make_run(tmp_path_factory.mktemp("safety"), CONFIG)
+
+
+@pytest.fixture
+def run_dir(finished_run, tmp_path):
+    dst = tmp_path / "run"
+    shutil.copytree(finished_run, dst)
+    return dst
+
+
+def plant_for(run_dir, **spec):
+    return load_config(run_dir / "config.yaml").build_plant(spec)
+
+
+def drive_of(run_dir, k):
+    return np.genfromtxt(run_dir / "lab" / f"play{k:02d}" / "drive.csv", delimiter=",", names=True)["voltage_v"]
+
+
+def daq(path, meas, **changes):
+    """Write the plant's measurement as a DAQ file (acceleration), with columns changed or added."""
+    cols = meas.columns(moving_mass_kg=31.2)
+    for key, value in changes.items():
+        if value is None:
+            cols.pop(key, None)
+        else:
+            cols[key] = value
+    atomic_write_csv(path, cols)
+    return path
+
+
+def lab_files(run_dir):
+    return sorted(str(p.relative_to(run_dir)) for p in (run_dir / "lab").rglob("*"))
+
+
+def refused(run_dir, path, needle):
+    before = lab_files(run_dir)
+    with pytest.raises(lab.LabError) as err:
+        lab.next_play(run_dir, path)
+    assert needle in str(err.value), str(err.value)
+    assert "\n" not in str(err.value)
+    assert lab_files(run_dir) == before  # nothing written, the level not raised
+    return str(err.value)
+
+
+@pytest.fixture
+def started(run_dir):
+    """A lab folder with play 1 and the plant (8 % off, 1 N noise) it is played on."""
+    lab.init(run_dir)
+    return run_dir, plant_for(run_dir, mismatch_pct=8, seed=3, noise_force_n=1.0)
+
+
+# -- wrong units, sign, rate and time ----------------------------------------------------------
+def test_acceleration_in_g_is_refused_and_named(started, tmp_path):
+    run_dir, plant = started
+    meas = plant.play(drive_of(run_dir, 1))
+    msg = refused(run_dir, daq(tmp_path / "g.csv", meas, acceleration_m_s2=meas.force_n / 31.2 / G), "looks like g")
+    assert "9.8 x too small" in msg
+
+
+def test_inverted_sensor_is_named_not_a_lag(started, tmp_path):
+    run_dir, plant = started
+    meas = plant.play(drive_of(run_dir, 1))
+    refused(run_dir, daq(tmp_path / "inv.csv", meas, acceleration_m_s2=-meas.force_n / 31.2), "inverted")
+
+
+def test_displacement_in_mm_is_named(started, tmp_path):
+    run_dir, plant = started
+    meas = plant.play(drive_of(run_dir, 1))
+    refused(run_dir, daq(tmp_path / "mm.csv", meas, displacement_m=1e3 * meas.displacement_m), "looks like mm")
+
+
+def test_time_in_ms_is_named(started, tmp_path):
+    run_dir, plant = started
+    meas = plant.play(drive_of(run_dir, 1))
+    refused(run_dir, daq(tmp_path / "ms.csv", meas, t_s=1e3 * meas.t_s), "looks like ms")
+
+
+@pytest.mark.parametrize("rate_hz", [10.0, 20.0])
+def test_a_file_sampled_too_slowly_is_refused(started, tmp_path, rate_hz):
+    run_dir, plant = started
+    meas = plant.play(drive_of(run_dir, 1))
+    t = np.arange(0, meas.t_s[-1], 1 / rate_hz)
+    slow = {"t_s": t, "acceleration_m_s2": np.interp(t, meas.t_s, meas.force_n / 31.2),
+            "displacement_m": np.interp(t, meas.t_s, meas.displacement_m)}
+    path = tmp_path / "slow.csv"
+    atomic_write_csv(path, slow)
+    refused(run_dir, path, "record at")
+
+
+def test_force_and_acceleration_that_disagree_are_refused(started, tmp_path):
+    run_dir, plant = started
+    meas = plant.play(drive_of(run_dir, 1))
+    refused(run_dir, daq(tmp_path / "both.csv", meas, force_n=meas.force_n / 1e3), "disagree")
+    # the same signal twice is used, and said so
+    res = lab.next_play(run_dir, daq(tmp_path / "both_ok.csv", meas, force_n=meas.force_n))
+    assert any("agrees" in note for note in res["measured"]["reading"])
+
+
+# -- dead and clipped channels -----------------------------------------------------------------
+def test_one_sided_clipping_is_refused(started, tmp_path):
+    run_dir, plant = started
+    meas = plant.play(drive_of(run_dir, 1))
+    acc = meas.force_n / 31.2
+    clipped = np.minimum(acc, 0.6 * acc.max())  # saturated on the positive side only
+    assert np.sum(clipped == clipped.max()) > 50 and clipped.min() == acc.min()
+    refused(run_dir, daq(tmp_path / "clip.csv", meas, acceleration_m_s2=clipped), "clipped")
+
+
+def test_a_clipped_displacement_channel_is_refused(started, tmp_path):
+    run_dir, plant = started
+    meas = plant.play(drive_of(run_dir, 1))
+    x = np.maximum(meas.displacement_m, 0.5 * meas.displacement_m.min())
+    refused(run_dir, daq(tmp_path / "xclip.csv", meas, displacement_m=x), "displacement_m is clipped")
+
+
+@pytest.mark.parametrize("dead", ["zeros", "constant", "levels"])
+def test_dead_force_channel_is_refused(started, tmp_path, dead):
+    run_dir, plant = started
+    meas = plant.play(drive_of(run_dir, 1))
+    acc = meas.force_n / 31.2
+    values = {"zeros": np.zeros_like(acc), "constant": np.full_like(acc, 0.37),
+              "levels": np.round(acc / np.abs(acc).max() * 2) * np.abs(acc).max() / 2}[dead]
+    refused(run_dir, daq(tmp_path / f"{dead}.csv", meas, acceleration_m_s2=values), "the force")
+
+
+def test_all_zero_displacement_is_dropped_with_a_warning_and_the_estimate_used(started, tmp_path):
+    run_dir, plant = started
+    meas = plant.play(drive_of(run_dir, 1))
+    res = lab.next_play(run_dir, daq(tmp_path / "x0.csv", meas, displacement_m=np.zeros_like(meas.displacement_m)))
+    assert any("displacement_m reads all zeros" in w for w in res["measured"]["warnings"])
+    header = (run_dir / "lab" / "play01" / "measured.csv").read_text().splitlines()[0]
+    assert header.endswith("estimated_displacement_m")
+    # the estimate is the motion, not the zeros: the next play's prediction covers the plant's true peak
+    true_peak = float(np.max(np.abs(plant.response(drive_of(run_dir, 2)).displacement_m)))
+    assert res["next"]["predicted_peak_displacement_m"] > 0.5 * true_peak
+    assert true_peak <= 0.08
+
+
+# -- the right file for the right play ---------------------------------------------------------
+def test_an_earlier_plays_recording_is_refused_also_with_other_bytes(started, tmp_path):
+    run_dir, plant = started
+    d1 = drive_of(run_dir, 1)
+    lab.next_play(run_dir, daq(tmp_path / "p1.csv", plant.play(d1)))
+    # play 1 played again (new noise, so other bytes) and handed in as play 2's response
+    again = plant.play(d1)  # the plant draws new sensor noise each play
+    msg = refused(run_dir, daq(tmp_path / "p1_again.csv", again), "recording of play 1")
+    assert "play 2" in msg
+    # the right recording is taken
+    lab.next_play(run_dir, daq(tmp_path / "p2.csv", plant.play(drive_of(run_dir, 2))))
+
+
+def test_converged_loop_with_nearly_equal_drives_still_passes(run_dir, tmp_path):
+    lab.init(run_dir)
+    plant = plant_for(run_dir, mismatch_pct=3, seed=1, noise_force_n=1.0)
+    for k in range(1, 7):
+        lab.next_play(run_dir, daq(tmp_path / f"p{k}.csv", plant.play(drive_of(run_dir, k))))
+    last = json.loads((run_dir / "lab" / "play06" / "measured.json").read_text())
+    assert last["level"] == pytest.approx(1.0, abs=0.01)
+    assert last["converged"] is True
+    assert last["model_optimum_rmse_n"] > 0
+    assert last["ratio_to_model_optimum"] == pytest.approx(last["rmse_full_level_n"] / last["model_optimum_rmse_n"])
+    status = lab.status(run_dir)
+    assert status["converged"] is True and "converged" in (run_dir / "lab" / "report.md").read_text()
+
+
+# -- settings and frozen limits ----------------------------------------------------------------
+@pytest.mark.parametrize("key", ["shaker.v_limit_v=50", "shaker.stroke_m=0.3", "reference.seed=3",
+                                 "robust.mismatch_pct=0", "optimal.v_max=4"])
+def test_set_of_anything_but_lab_output_daq_is_refused(run_dir, key):
+    with pytest.raises(lab.LabError, match=key.split("=")[0]):
+        lab.init(run_dir, overrides=[key])
+    assert not (run_dir / "lab").exists()
+
+
+def test_limits_are_frozen_at_init(started, tmp_path):
+    run_dir, plant = started
+    limits = json.loads((run_dir / "lab" / "limits.json").read_text())
+    assert limits["v_max_v"] == 5.0 and limits["stroke_limit_m"] == pytest.approx(0.076)
+    meas = plant.play(drive_of(run_dir, 1))
+    path = daq(tmp_path / "p1.csv", meas)
+    for key in ("lab.v_max=4.9", "lab.stroke_margin_m=0", "lab.max_refit_pct=50"):
+        with pytest.raises(lab.LabError, match="frozen at lab init"):
+            lab.next_play(run_dir, path, [key])
+    # the shaker edited in the run's config.yaml after lab init
+    cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
+    cfg["shaker"]["stroke_m"] = 0.3
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(cfg))
+    refused(run_dir, path, "shaker changed since lab init")
+
+
+def test_a_replaced_reference_is_refused(tmp_path):
+    ref = tmp_path / "walk.csv"
+    t = np.arange(0, 6, 1e-3)
+    atomic_write_csv(ref, {"t_s": t, "force_n": 300 * np.sin(2 * np.pi * 2 * t) * np.minimum(1, t)})
+    cfg = {**CONFIG, "reference": {"file": str(ref), "pad_samples": 500}}
+    run_dir = make_run(tmp_path, cfg)
+    lab.init(run_dir)
+    plant = plant_for(run_dir, mismatch_pct=5, seed=1)
+    meas = plant.play(drive_of(run_dir, 1))
+    atomic_write_csv(ref, {"t_s": t, "force_n": 200 * np.sin(2 * np.pi * 1.7 * t)})  # another recording
+    refused(run_dir, daq(tmp_path / "p1.csv", meas), "reference changed since lab init")
+
+
+def test_voltage_settings_above_the_amplifier_are_refused(tmp_path, capsys):
+    cfg_path = tmp_path / "c.yaml"
+    for extra, needle in (({"shaker": {"v_limit_v": 1e30}, "ilc": {"v_max": None}}, "amplifier_max_v"),
+                          ({"optimal": {"v_max": 7.0}}, "optimal.v_max")):
+        cfg_path.write_text(yaml.safe_dump({**CONFIG, **extra}))
+        with pytest.raises(ConfigError, match=needle):
+            load_config(cfg_path)
+    # raising the hard bound is one deliberate key, and warned about
+    cfg_path.write_text(yaml.safe_dump({**CONFIG, "shaker": {"amplifier_max_v": 10.0, "v_limit_v": 8.0}}))
+    assert load_config(cfg_path).shaker_params().v_limit_v == 8.0
+    assert "amplifier_max_v = 10 V" in capsys.readouterr().err
+
+
+# -- the plausibility guard and the abort rules -------------------------------------------------
+def test_a_refit_outside_the_plausibility_region_is_refused(run_dir, tmp_path):
+    lab.init(run_dir, overrides=["lab.max_refit_pct=10"])
+    # a shaker 30 % weaker than the run's: within the amplitude check, outside a 10 % region
+    params = load_config(run_dir / "config.yaml").shaker_params()
+    plant = plant_for(run_dir, params={"k_a_n_per_v": 0.7 * params.k_a_n_per_v})
+    msg = refused(run_dir, daq(tmp_path / "far.csv", plant.play(drive_of(run_dir, 1))), "plausibility region")
+    assert "k_a_n_per_v -" in msg and "lab.max_refit_pct 10 %" in msg
+
+
+def test_refit_outside_names_each_parameter():
+    from shaker_env.params import ShakerParams
+
+    run = ShakerParams()
+    fit = ShakerParams(k_a_n_per_v=run.k_a_n_per_v * 0.33, latency_s=0.02)
+    out = lab_checks.refit_outside(fit, run, 25.0, 0.01)
+    assert out == ["k_a_n_per_v -67 %", "latency +20.0 ms"]
+    assert lab_checks.refit_outside(run, run, 25.0, 0.01) == []
+
+
+def test_abort_on_a_force_beyond_the_factor(started, tmp_path):
+    run_dir, plant = started
+    meas = plant.play(drive_of(run_dir, 1))
+    acc = meas.force_n / 31.2
+    acc[800:803] += 6 * np.abs(acc).max()  # an impact: the end stops, or the structure
+    refused(run_dir, daq(tmp_path / "impact.csv", meas, acceleration_m_s2=acc), "lab.abort_force_factor")
+
+
+def test_abort_on_an_rmse_growing_two_plays_in_a_row():
+    ref = np.ones(10)
+    lab_checks.check_abort("f", ref, ref, 2.0, [10.0, 11.0, 12.0], 1.2)  # growing, but by less than 1.2
+    with pytest.raises(lab.LabError, match="grew two plays in a row"):
+        lab_checks.check_abort("f", ref, ref, 2.0, [5.0, 10.0, 13.0], 1.2)
+
+
+# -- what the loop writes is what it has checked -----------------------------------------------
+def test_every_play_passes_the_shared_check_and_export_repeats_it(started, tmp_path):
+    from ilc_trainer.export import ExportError, export
+
+    run_dir, plant = started
+    for k in (1, 2):
+        lab.next_play(run_dir, daq(tmp_path / f"p{k}.csv", plant.play(drive_of(run_dir, k))))
+    run = lab.open_run(run_dir)
+    for info in lab.plays(run):
+        check = info["check"]
+        assert check["models_checked"] == 17 and check["peak_voltage_v"] <= 5.0 + 1e-9
+        assert check["model_peak_displacement_m"] <= run.stroke_limit_m() * (1 + 1e-6)
+        assert check["worst_peak_displacement_m"] <= 0.08
+    # the loop's model is the refit one, and export checks on it: a play it wrote exports
+    assert lab.plays(run)[-1]["model"] == "refit"
+    doc = export(run_dir, tmp_path / "p3.csv", play=3, ramp_s=0.2)
+    assert doc["robust_region"]["corners_checked"] >= 16
+    # a play's drive tampered with beyond what the check allows is not exported
+    d3 = run_dir / "lab" / "play03" / "drive.csv"
+    t = np.arange(drive_of(run_dir, 3).size) / 1000.0
+    atomic_write_csv(d3, {"t_s": t, "voltage_v": np.clip(2.0 * drive_of(run_dir, 3), -5, 5)})
+    with pytest.raises(ExportError, match="cm on"):
+        export(run_dir, tmp_path / "p3b.csv", play=3, ramp_s=0.2)
+    assert not (tmp_path / "p3b.csv").exists()
+
+
+# -- a property: faults at random plays never move a plant in the region beyond the stroke ------
+FAULT_NEEDLES = {"g": "looks like g", "reuse": "recording of play", "clip": "clipped", "ms": "looks like ms",
+                 "inverted": "inverted", "mm": "looks like mm", "slow": "record at"}
+FAULTS = (*FAULT_NEEDLES, "zero_x")
+
+
+def _faulty(kind, meas, earlier, path):
+    acc = meas.force_n / 31.2
+    if kind == "g":
+        return daq(path, meas, acceleration_m_s2=acc / G)
+    if kind == "reuse":
+        return daq(path, earlier)
+    if kind == "zero_x":  # accepted: the displacement is then estimated
+        return daq(path, meas, displacement_m=np.zeros_like(meas.displacement_m))
+    if kind == "clip":
+        return daq(path, meas, acceleration_m_s2=np.maximum(acc, 0.5 * acc.min()))
+    if kind == "ms":
+        return daq(path, meas, t_s=1e3 * meas.t_s)
+    if kind == "inverted":
+        return daq(path, meas, acceleration_m_s2=-acc)
+    if kind == "mm":
+        return daq(path, meas, displacement_m=1e3 * meas.displacement_m)
+    t = np.arange(0, meas.t_s[-1], 0.05)
+    atomic_write_csv(path, {"t_s": t, "acceleration_m_s2": np.interp(t, meas.t_s, acc)})
+    return path
+
+
+def _nearly_equal(a, b):
+    return float(np.std(a - b)) < 0.05 * float(np.std(a))
+
+
+@pytest.mark.slow
+def test_property_faulty_plays_never_leave_the_stroke_on_plants_in_the_region(run_dir, tmp_path):
+    rng = np.random.default_rng(17)
+    base = tmp_path / "base"
+    shutil.copytree(run_dir, base)
+    params = load_config(run_dir / "config.yaml").shaker_params()
+    for trial in range(3):
+        rd = tmp_path / f"trial{trial}"
+        shutil.copytree(base, rd)
+        rel = rng.uniform(-0.24, 0.24, 4)
+        spec = {f: getattr(params, f) * (1 + r) for f, r in
+                zip(("k_a_n_per_v", "omega_a_rad_s", "xi_a", "epsilon_rad_s"), rel)}
+        plant = plant_for(rd, params=spec, noise_force_n=1.0, latency_s=float(rng.uniform(0, 0.004)))
+        lab.init(rd)
+        for k in range(1, 6):
+            drive = drive_of(rd, k)
+            assert np.max(np.abs(drive)) <= 5.0 + 1e-9
+            true = plant.response(drive)
+            assert np.max(np.abs(true.displacement_m)) <= params.stroke_m, (trial, k, spec)
+            meas = plant.play(drive)
+            kind = FAULTS[int(rng.integers(len(FAULTS)))] if rng.random() < 0.6 and k > 1 else None
+            # "reuse": the previous play played again (new noise, other bytes) and handed in as this one's
+            again = plant.play(drive_of(rd, k - 1)) if kind == "reuse" else None
+            bad = _faulty(kind, meas, again, tmp_path / f"f{trial}{k}.csv") if kind else None
+            if kind == "zero_x":  # taken, with the displacement estimated
+                lab.next_play(rd, bad)
+            elif kind == "reuse" and _nearly_equal(drive, drive_of(rd, k - 1)):
+                # a converged loop's consecutive plays cannot be told apart (and learning from either is safe)
+                lab.next_play(rd, bad)
+            else:
+                if kind is not None:
+                    with pytest.raises(lab.LabError, match=FAULT_NEEDLES[kind]):
+                        lab.next_play(rd, bad)
+                lab.next_play(rd, daq(tmp_path / f"ok{trial}{k}.csv", meas))
+        assert np.max(np.abs(drive_of(rd, 6))) <= 5.0 + 1e-9
+        assert np.max(np.abs(plant.response(drive_of(rd, 6)).displacement_m)) <= params.stroke_m
