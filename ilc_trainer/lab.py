@@ -750,6 +750,7 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     metrics.update(_convergence(run, history, metrics, model))
     metrics["step_s"] = (t_checks - t_start) + t_qp
     metrics["qp_s"] = corr_step.qp_s
+    metrics["next_s"] = time.perf_counter() - t_start  # the whole step but its writing: refit, network, optimum too
 
     # 7: write: this play's measurement first, then the next play (its play.json last)
     atomic_write_bytes(d / f"daq{measured_path.suffix or '.csv'}", meas.raw)

@@ -1090,7 +1090,8 @@ def _parser() -> argparse.ArgumentParser:
                    help=f"amplifier input limit written to the YAML (default {defaults.v_limit_v:g})")
     s = ap.add_argument_group("--simulate: write a synthetic test instead of identifying")
     s.add_argument("--simulate", action="store_true", help="simulate a white-noise test and write it to --out")
-    s.add_argument("--shaker", type=Path, default=None, help="ShakerParams YAML to simulate (default: the paper's)")
+    s.add_argument("--shaker", type=Path, default=None, help="ShakerParams YAML to simulate (default: the paper's); "
+                   "with --input: the model the fit is compared with (a parameter > 30 %% off is warned about)")
     s.add_argument("--duration", type=float, default=600.0, metavar="S", help="test length (default 600)")
     s.add_argument("--noise", type=float, default=0.02,
                    help="sensor noise: RMS of white noise on the acceleration relative to its RMS (default 0.02 = 2 %%)")
@@ -1145,6 +1146,9 @@ def _main(args: argparse.Namespace) -> int:
                    moving_mass_kg=args.mass, stroke_m=args.stroke, v_limit_v=args.v_limit,
                    delay_samples=args.delay_samples)
     _print_summary(res)
+    if args.shaker is not None:  # the model the lab expects: name what the fit moved far from it
+        for msg in class_warnings(res.params, str(args.input), ShakerParams.from_yaml(args.shaker)):
+            warnings.warn(msg, DistortionWarning, stacklevel=1)
     # The figure first: a --plot that cannot be written fails before shaker.yaml exists.
     if args.plot is not None:
         try:

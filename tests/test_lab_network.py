@@ -13,7 +13,7 @@ CONFIG = {
     "reference": {"synthetic": "static_random", "amplitude": "low", "duration_s": 3.0, "seed": 7, "pad_samples": 500},
     "robust": {"mismatch_pct": 0.0},
     "output": {"rerun": "off", "figures": False},
-    "lab": {"train_network": True},
+    "lab": {"train_network": True, "max_refit_pct": 35.0},  # the plant below is 30 % off
     "ilc": {"m": 100, "decimation": 10, "hidden": 12, "buffer_size": 6000, "init_points": 4000, "p_offsets": 2,
             "max_iterations": 2, "refine_steps": 30, "threads": 1,
             "train": {"epochs": 60, "max_fail": 60, "goal": 0.0}},

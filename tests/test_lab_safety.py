@@ -368,3 +368,20 @@ def test_property_faulty_plays_never_leave_the_stroke_on_plants_in_the_region(ru
                 lab.next_play(rd, daq(tmp_path / f"ok{trial}{k}.csv", meas))
         assert np.max(np.abs(drive_of(rd, 6))) <= 5.0 + 1e-9
         assert np.max(np.abs(plant.response(drive_of(rd, 6)).displacement_m)) <= params.stroke_m
+
+
+def test_identify_names_acceleration_in_g(tmp_path, capsys):
+    from shaker_env.identify import main as identify
+    from shaker_env.io import read_csv
+
+    test = tmp_path / "test.csv"
+    assert identify(["--simulate", "--duration", "120", "--out", str(test)]) == 0
+    cols = read_csv(test)
+    atomic_write_csv(tmp_path / "test_g.csv", {**cols, "acceleration_m_s2": cols["acceleration_m_s2"] / G})
+    capsys.readouterr()
+    assert identify(["--input", str(tmp_path / "test_g.csv"), "--out", str(tmp_path / "s.yaml")]) == 0
+    err = capsys.readouterr().err
+    assert "k_a_n_per_v" in err and "looks like g" in err
+    # the honest test warns about nothing of the kind
+    assert identify(["--input", str(test), "--out", str(tmp_path / "s2.yaml")]) == 0
+    assert "far from" not in capsys.readouterr().err
