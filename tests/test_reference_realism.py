@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -14,24 +13,28 @@ from shaker_env.params import ShakerParams
 from shaker_env.realism import file_windows, optimum_difficulty, step_statistics
 from shaker_env.variants import VARIANTS
 
-GAITPDB = Path("/work/shared/data/gaitpdb")
-needs_data = pytest.mark.skipif(not (GAITPDB / "GaCo05_01_walk.csv").exists(), reason="gaitpdb walks not here")
-
-#: sha256 (first 16 hex digits) of version 1's references before version 2 existed (5 s, seed 1000).
-V1_SHA256 = {"bouncing": "e62812eb28f5fe81", "walking": "25815ac4c5f73be5", "static_random": "96208f182d38aa4e",
-             "in_motion_random": "b15e6383e90f8be1"}
-
-
-def _sha(ref: references.Reference) -> str:
-    return hashlib.sha256(ref.force_n.tobytes()).hexdigest()[:16]
+ROOT = Path(__file__).resolve().parents[1]
+#: The two real walks the version-2 generator is fitted to, in the repository (ODC-By 1.0, see its README).
+GAITPDB = ROOT / "data" / "gaitpdb"
+#: Version 1's references before version 2 existed (5 s, seed 1000), float64 N; written and checked against
+#: the pinned hashes by ``scripts/reference_v1_values.py``.
+V1_VALUES = Path(__file__).resolve().parent / "data" / "reference_v1.npz"
+#: CPUs differ in the last bits of numpy's ``sin``/``exp`` loops and the filters' design (up to ~2e-10 N seen
+#: between an AVX-512 and an AVX2 machine); a micronewton is 5000x that and far below any change of the generator.
+V1_ATOL_N = 1e-6
 
 
 def test_version_1_is_the_default_and_unchanged() -> None:
-    for kind, digest in V1_SHA256.items():
-        absent = references.synthetic(kind, seed=1000, duration_s=5.0)
-        explicit = references.synthetic(kind, seed=1000, duration_s=5.0, version=1)
-        assert _sha(absent) == _sha(explicit) == digest, kind
-        assert set(absent.meta["params"]) == set(references.synthetic_parameters(kind))
+    with np.load(V1_VALUES, allow_pickle=False) as stored:
+        assert set(stored.files) == set(references.SYNTHETIC_KINDS)
+        for kind in stored.files:
+            absent = references.synthetic(kind, seed=1000, duration_s=5.0)
+            explicit = references.synthetic(kind, seed=1000, duration_s=5.0, version=1)
+            # the same machine, the same call: byte-identical is a real promise here
+            assert np.array_equal(absent.force_n, explicit.force_n), kind
+            assert absent.force_n.shape == stored[kind].shape, kind
+            np.testing.assert_allclose(absent.force_n, stored[kind], rtol=0, atol=V1_ATOL_N, err_msg=kind)
+            assert set(absent.meta["params"]) == set(references.synthetic_parameters(kind))
 
 
 def test_version_2_changes_walking_and_bouncing_only() -> None:
@@ -54,7 +57,6 @@ def test_rl_variants_stay_on_version_1() -> None:
         assert v.env_kwargs()["reference_params"]["version"] == 1, v.id
 
 
-@needs_data
 def test_version_2_is_as_hard_as_real_walking() -> None:
     """10 s windows (steady and with a turn): the optimum's RMSE / RMS on v2 walking and bouncing lies within the real walks' range;
     on v1 it is far below."""
@@ -72,7 +74,6 @@ def test_version_2_is_as_hard_as_real_walking() -> None:
         assert v1 < lo / 2, (kind, pace, v1, real)
 
 
-@needs_data
 def test_version_2_walking_has_the_real_step_statistics() -> None:
     real = [step_statistics(references.load(GAITPDB / n)) for n in ("GaCo02_01_walk.csv", "GaCo05_01_walk.csv")]
     v1 = step_statistics(references.synthetic_recording("walking", seed=7, duration_s=60.0, pace_hz=1.85))
