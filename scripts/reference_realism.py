@@ -3,7 +3,7 @@
     python scripts/reference_realism.py            # docs/reference_realism.png and .json (about 2 min)
 
 Real: 20 s windows (seconds 10-30, 30-50, ..., 90-110) of the two gaitpdb walks in
-``/work/shared/data/gaitpdb`` (or ``--data``), prepared as the project prepares a file (both feet
+``data/gaitpdb/`` of the repository (or ``--data``), prepared as the project prepares a file (both feet
 summed, mean removed, 1 kHz, 500 zeros at both ends). Synthetic: the Table 1 walking and bouncing configs
 (exp01-exp12) with ``version: 1`` and ``version: 2``. For each: the constrained optimum's RMSE over the
 reference's RMS on the default shaker model (:func:`shaker_env.realism.optimum_difficulty`), band RMS
@@ -50,7 +50,7 @@ def synthetic_reference(name: str, version: int) -> tuple[references.Reference, 
 def main(argv: list[str] | None = None) -> int:
     """Measure, write the JSON and the figure; print one line per case."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--data", type=Path, default=Path("/work/shared/data/gaitpdb"))
+    parser.add_argument("--data", type=Path, default=_ROOT / "data" / "gaitpdb")
     parser.add_argument("--out-json", type=Path, default=_ROOT / "docs" / "reference_realism.json")
     parser.add_argument("--out-png", type=Path, default=_ROOT / "docs" / "reference_realism.png")
     args = parser.parse_args(argv)

@@ -15,7 +15,8 @@ from baselines import comparison, registry
 from ilc_trainer.outputs import read_run
 
 ROOT = Path(__file__).resolve().parents[1]
-PAPER = Path("/work/shared/paper")
+#: The paper's text sits beside the repository (``../shared/paper/``), not in it (its licence is not ours).
+PAPER = ROOT.parent / "shared" / "paper"
 
 
 def _load_script():
@@ -171,7 +172,8 @@ def test_registry_knows_every_method_and_refuses_others() -> None:
         registry.get_runner("dqn")
 
 
-@pytest.mark.skipif(not PAPER.exists(), reason="the paper's text is not available here")
+@pytest.mark.skipif(not any(PAPER.glob("*.txt")),
+                    reason="the paper's text is not beside the repository (expected ../shared/paper/*.txt)")
 def test_paper_tables_are_copied_exactly() -> None:
     text = next(PAPER.glob("*.txt")).read_text()
 
