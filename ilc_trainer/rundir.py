@@ -11,6 +11,10 @@ The rules (:func:`open_run`), the same for every method:
 - a fresh run into an earlier run's directory is refused unless ``overwrite`` (``--overwrite``):
   then that run's files are removed, and only those (the manifest's list and this project's file
   names); a ``lab/`` folder holding plays is never touched: the run is refused instead;
+- the manifest claims only files the run wrote: this project's file names (:data:`RUN_FILE_PATTERNS`, or
+  :meth:`RunDir.claim`), absent before the run; a file a user puts there meanwhile stays the user's;
+- a symlink in a run directory is never followed to delete or replace: a linked file is removed as a
+  link, and a linked folder (e.g. ``checkpoint/``) is refused before any work;
 - ``resume`` (``--resume``) continues an earlier run in place;
 - a lock file (:func:`lock`) keeps two runs, or a run and a ``lab next``, out of one directory at
   once; a lock left by a process that is gone (same host, dead pid) is taken over;
@@ -122,9 +126,19 @@ def plays(run_dir: str | Path) -> list[str]:
     return sorted(p.name for p in lab.iterdir() if _PLAY.match(p.name))
 
 
+def _through_link(run_dir: Path, rel: str) -> bool:
+    """True when a folder on the way from ``run_dir`` to ``run_dir / rel`` is a symlink (the file may be one)."""
+    folder = run_dir
+    for part in Path(rel).parts[:-1]:
+        folder = folder / part
+        if folder.is_symlink():
+            return True
+    return False
+
+
 def _inside(run_dir: Path, rel: str) -> Path | None:
-    """``run_dir / rel`` when it stays inside ``run_dir`` (no ``..``, absolute path or symlink out)."""
-    if not rel or Path(rel).is_absolute() or ".." in Path(rel).parts:
+    """``run_dir / rel`` when it stays inside ``run_dir`` (no ``..``, absolute path or symlinked folder on the way)."""
+    if not rel or Path(rel).is_absolute() or ".." in Path(rel).parts or _through_link(run_dir, rel):
         return None
     path = run_dir / rel
     try:
@@ -132,6 +146,13 @@ def _inside(run_dir: Path, rel: str) -> Path | None:
     except (OSError, ValueError):
         return None
     return path
+
+
+def linked_folders(run_dir: str | Path) -> list[str]:
+    """The folders this project writes into under ``run_dir`` (``checkpoint/``) that are symlinks."""
+    run_dir = Path(run_dir)
+    folders = {Path(p).parts[0] for p in RUN_FILE_PATTERNS if len(Path(p).parts) > 1}
+    return sorted(f for f in folders if (run_dir / f).is_symlink())
 
 
 def run_files(run_dir: str | Path) -> list[Path]:
@@ -148,9 +169,10 @@ def run_files(run_dir: str | Path) -> list[Path]:
         if path is not None and not rel.startswith("lab/") and (path.is_symlink() or path.is_file()):
             found[rel] = path
     for pattern in RUN_FILE_PATTERNS:
-        for path in run_dir.glob(pattern):
-            if path.is_symlink() or path.is_file():
-                found[path.relative_to(run_dir).as_posix()] = path
+        for path in run_dir.glob(pattern):  # glob follows a linked folder: _through_link drops what lies behind it
+            rel = path.relative_to(run_dir).as_posix()
+            if (path.is_symlink() or path.is_file()) and not _through_link(run_dir, rel):
+                found[rel] = path
     return [found[k] for k in sorted(found)]
 
 
@@ -281,17 +303,29 @@ class RunDir:
     resumed: bool
     started: str
     before: set[str] = field(default_factory=set)
+    claimed: set[str] = field(default_factory=set)
+
+    def claim(self, *names: str) -> None:
+        """Add files the run writes under names outside :data:`RUN_FILE_PATTERNS` (relative to the directory)."""
+        self.claimed.update(Path(n).as_posix() for n in names)
 
     def files(self) -> list[str]:
-        """The files under the directory the run may claim (everything but what it found there and ``lab/``)."""
-        out = []
-        for path in sorted(self.path.rglob("*")):
-            rel = path.relative_to(self.path).as_posix()
-            if rel.startswith("lab/") or rel == "lab" or rel.startswith(LOCK) or not path.is_file():
+        """The files the run wrote: this project's names (or :meth:`claim`'s), regular files absent before it.
+
+        Found by name, not by "whatever is new": a file a user writes into the directory while the run runs
+        is not the run's, and the next ``--overwrite`` must not delete it. Nothing behind a symlink, nothing
+        under ``lab/``.
+        """
+        out = set()
+        candidates = [p.relative_to(self.path).as_posix() for pattern in RUN_FILE_PATTERNS
+                      for p in self.path.glob(pattern)] + sorted(self.claimed)
+        for rel in candidates:
+            path = _inside(self.path, rel)
+            if (path is None or rel.startswith("lab/") or rel.startswith(LOCK) or rel in self.before
+                    or path.is_symlink() or not path.is_file()):
                 continue
-            if rel not in self.before:
-                out.append(rel)
-        return out
+            out.add(rel)
+        return sorted(out)
 
     def write_manifest(self, status: str) -> None:
         """Write ``manifest.json`` with ``status`` (``running``, ``complete``, ``interrupted``, ``failed``)."""
@@ -338,6 +372,11 @@ def prepare(run_dir: str | Path, *, method: str, name: str, config_sha256: str,
     if overwrite and resume:
         raise RunDirError("--overwrite and --resume exclude each other: --resume continues the run in place, "
                           "--overwrite starts it again")
+    linked = linked_folders(run_dir)
+    if linked:  # writing or cleaning there would reach another folder's files (another run's checkpoint)
+        raise RunDirError(f"{run_dir}: {', '.join(f + '/' for f in linked)} is a symlink (to "
+                          f"{os.readlink(run_dir / linked[0])}); this project writes that folder itself and never "
+                          "follows a link to delete or replace files: remove the link or choose another --out")
     entries = _entries(run_dir)
     earlier = is_earlier_run(run_dir)
     if resume:

@@ -1,0 +1,85 @@
+"""A run directory's manifest claims only the run's own files, and no symlink leads a run to delete elsewhere."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from ilc_trainer import cli, rundir
+from shaker_env.io import atomic_write_json, atomic_write_text
+
+ROOT = Path(__file__).resolve().parents[1]
+CI = ROOT / "configs" / "ci.yaml"
+CONFIG = {"name": "safety", "seed": 1}
+
+
+def _a_run(out: Path, *, during=None) -> None:
+    """A run through the run-directory writer that writes two of this project's files (``during`` meanwhile)."""
+    with rundir.open_run(out, method="ilc", config=CONFIG, overwrite=True) as rd:
+        atomic_write_text(rd.path / "config.yaml", "name: safety\n")
+        if during is not None:
+            during(rd.path)
+        atomic_write_json(rd.path / "metrics.json", {"rmse_n": 1.0})
+        (rd.path / "checkpoint").mkdir(exist_ok=True)
+        atomic_write_json(rd.path / "checkpoint" / "state.json", {})
+
+
+def test_a_file_a_user_writes_while_the_run_runs_is_not_claimed_and_survives_overwrite(tmp_path: Path) -> None:
+    out = tmp_path / "x"
+
+    def user_writes(folder: Path) -> None:
+        (folder / "notes.txt").write_text("n\n")
+        (folder / "checkpoint").mkdir()
+        (folder / "checkpoint" / "mine.txt").write_text("m\n")
+
+    _a_run(out, during=user_writes)
+    files = json.loads((out / rundir.MANIFEST).read_text())["files"]
+    assert {"config.yaml", "metrics.json", "checkpoint/state.json", rundir.MANIFEST} <= set(files)
+    assert "notes.txt" not in files and "checkpoint/mine.txt" not in files
+    _a_run(out)  # the next --overwrite (e.g. `make demo` again)
+    assert (out / "notes.txt").read_text() == "n\n" and (out / "checkpoint" / "mine.txt").read_text() == "m\n"
+
+
+def _victim(tmp_path: Path) -> dict[str, bytes]:
+    other = tmp_path / "other_run" / "checkpoint"
+    other.mkdir(parents=True)
+    for name in ("state.json", "network-0007.pt", "arrays-0007.npz"):
+        (other / name).write_bytes(name.encode())
+    return {p.name: p.read_bytes() for p in other.iterdir()}
+
+
+def test_a_checkpoint_folder_that_is_a_symlink_is_refused_and_never_followed(tmp_path: Path,
+                                                                             capsys: pytest.CaptureFixture) -> None:
+    before = _victim(tmp_path)
+    out = tmp_path / "x"
+    _a_run(out)
+    for p in (out / "checkpoint").iterdir():
+        p.unlink()
+    (out / "checkpoint").rmdir()
+    (out / "checkpoint").symlink_to(tmp_path / "other_run" / "checkpoint", target_is_directory=True)
+    # a manifest naming the files behind the link does not make them the run's either
+    doc = json.loads((out / rundir.MANIFEST).read_text())
+    doc["files"] += ["checkpoint/network-0007.pt", "checkpoint/arrays-0007.npz"]
+    (out / rundir.MANIFEST).write_text(json.dumps(doc))
+    assert not any(p.relative_to(out).parts[0] == "checkpoint" for p in rundir.run_files(out))
+    with pytest.raises(rundir.RunDirError, match=r"checkpoint/ is a symlink"):
+        _a_run(out)
+    assert cli.main(["--config", str(CI), "--out", str(out), "--overwrite", "--no-progress", "--rerun", "off"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "symlink" in err[0] and "Traceback" not in err[0]
+    assert {p.name: p.read_bytes() for p in (tmp_path / "other_run" / "checkpoint").iterdir()} == before
+    assert (out / "metrics.json").is_file()  # refused before anything was removed
+
+
+def test_a_linked_file_is_removed_as_a_link_and_its_target_kept(tmp_path: Path) -> None:
+    out = tmp_path / "x"
+    _a_run(out)
+    thesis = tmp_path / "thesis.csv"
+    thesis.write_text("mine\n")
+    (out / "metrics.json").unlink()
+    (out / "metrics.json").symlink_to(thesis)
+    _a_run(out)
+    assert thesis.read_text() == "mine\n"
+    assert not (out / "metrics.json").is_symlink() and json.loads((out / "metrics.json").read_text()) == {"rmse_n": 1.0}
