@@ -285,6 +285,12 @@ def load(run_dir: Path, state: TrainerState, config: Config, n_samples: int | No
         momentum = _float(doc, "refine_momentum_t", path)
     steps_done = _int(doc, "refine_steps_done", path) if "refine_steps_done" in doc else 0
     history = _history(doc, path)
+    # One entry per iteration run, never more than the config allows: a longer one is not this run's
+    # (and would be plotted and scored as if it were).
+    if iteration > config.ilc.max_iterations or len(history) != iteration:
+        raise CheckpointError(f"{path}: damaged checkpoint: 'history' holds {len(history)} iterations and "
+                              f"'iteration' is {iteration}; expected one entry per iteration, at most "
+                              f"ilc.max_iterations = {config.ilc.max_iterations}")
     numpy_rng = doc.get("numpy_rng")
     try:
         probe = type(state.rng.bit_generator)()

@@ -346,7 +346,9 @@ class Config(_Section):
     """A whole experiment config."""
 
     name: str = "run"
-    seed: int = Field(0, ge=0)
+    # torch takes 64-bit seeds and NumPy's legacy seeding (SB3's set_random_seed) 32-bit ones; derived seeds
+    # add small offsets, so 2^31 - 1 keeps every one of them valid.
+    seed: int = Field(0, ge=0, le=2**31 - 1, description="the run's seed (networks, buffers, agents)")
     reference: ReferenceConfig
     shaker: ShakerParams | str | dict[str, Any] = Field(default_factory=dict)
     stroke_mode: Literal["terminate", "endstop", "ignore"] = "terminate"
