@@ -72,16 +72,64 @@ def atomic_write_csv(path: str | Path, columns: dict[str, Sequence[float] | np.n
 def read_csv(path: str | Path) -> dict[str, np.ndarray]:
     """The columns of a CSV written by :func:`atomic_write_csv` (a header row, then numbers), by name.
 
-    Raises ``OSError`` (unreadable) or ``ValueError`` (no header, a cell that is not a number, ragged rows).
+    Raises ``OSError`` (unreadable) or ``ValueError`` (no header, a cell that is not a number, ragged rows, a
+    last line without its line break: cut off).
     """
     with open(path, encoding="utf-8") as fh:
-        names = [c.strip() for c in fh.readline().strip().split(",")]
-        if not names or not all(names):
-            raise ValueError(f"{path}: expected a header row of column names")
-        data = np.loadtxt(fh, delimiter=",", ndmin=2, dtype=float)
+        text = fh.read()
+    header, _, body = text.partition("\n")
+    names = [c.strip() for c in header.strip().split(",")]
+    if not names or not all(names):
+        raise ValueError(f"{path}: expected a header row of column names")
+    if body.strip() and not text.endswith("\n"):
+        # atomic_write_csv ends every row with a line break: without one the file was cut (a copy, a full disk),
+        # and a number cut short (2.999000,7) still parses as a number
+        raise ValueError(f"{path}: line {text.count(chr(10)) + 1}: the last line has no line break: the file "
+                         "was cut off mid-row; write or copy it again")
+    data = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2, dtype=float)
     if data.size and data.shape[1] != len(names):
         raise ValueError(f"{path}: {data.shape[1]} columns, but the header names {len(names)}")
     return {name: (data[:, i].copy() if data.size else np.zeros(0)) for i, name in enumerate(names)}
+
+
+_PLAIN_NUMBER = re.compile(r"^[-+]?[0-9]+(?:\.([0-9]*))?$")
+_CELL_SEPARATOR = re.compile(r"[,;\t]")
+
+
+def last_line_cut_off(text: str, rows: int = 3) -> bool:
+    """True when ``text``'s last line looks cut off mid-row (a file truncated while written or copied).
+
+    A row table ends with a line break; a last line without one is cut off when it has fewer cells than the
+    ``rows`` rows before it, or a number with fewer decimals than that column holds in all of them (exports
+    write fixed decimals: ``2.999000,7`` after ``2.998000,712.345678``). A complete last row without its line
+    break is accepted, as are files too short or too irregular to tell.
+    """
+    if not text or text.endswith(("\n", "\r")):
+        return False
+    lines = [line for line in text.splitlines() if line.strip()]
+    if len(lines) < rows + 1:
+        return False
+    last, before = lines[-1], lines[-rows - 1:-1]
+
+    def cells(line: str) -> list[str]:
+        return [c.strip() for c in _CELL_SEPARATOR.split(line.strip())]
+
+    prev = [cells(line) for line in before]
+    width = len(prev[0])
+    if any(len(p) != width for p in prev):
+        return False
+    got = cells(last)
+    if len(got) < width:
+        return True
+    for col, cell in enumerate(got[:width]):
+        m = _PLAIN_NUMBER.match(cell)
+        above = [_PLAIN_NUMBER.match(p[col]) for p in prev]
+        if m is None or not all(above):
+            continue
+        decimals = {len(a.group(1) or "") for a in above}
+        if len(decimals) == 1 and len(m.group(1) or "") < decimals.pop():
+            return True
+    return False
 
 
 def atomic_savez(path: str | Path, **arrays: np.ndarray) -> None:
@@ -180,6 +228,29 @@ def _expanded_size(node: yaml.Node, source: str, limit: int) -> int:
     return size(node)
 
 
+def _no_duplicate_keys(node: yaml.Node, source: str) -> None:
+    """Refuse a mapping that names a key twice (PyYAML lets the last win silently), naming both lines."""
+    seen_nodes: set[int] = set()
+    stack = [node]
+    while stack:
+        n = stack.pop()
+        if id(n) in seen_nodes:
+            continue
+        seen_nodes.add(id(n))
+        if isinstance(n, yaml.MappingNode):
+            first: dict[tuple[str, str], int] = {}
+            for k, v in n.value:
+                if isinstance(k, yaml.ScalarNode) and k.tag != "tag:yaml.org,2002:merge":
+                    line = k.start_mark.line + 1
+                    if (k.tag, k.value) in first:
+                        raise YAMLInputError(f"{source}: line {line}: key {k.value!r} is given twice (first on line "
+                                             f"{first[(k.tag, k.value)]}); keep one of them")
+                    first[(k.tag, k.value)] = line
+                stack += [k, v]
+        elif isinstance(n, yaml.SequenceNode):
+            stack += n.value
+
+
 def load_yaml(text: str, source: str = "<yaml>", max_nodes: int = YAML_MAX_NODES) -> Any:
     """Parse YAML the user wrote: safe tags only, YAML 1.2 numbers, aliases bounded.
 
@@ -188,7 +259,8 @@ def load_yaml(text: str, source: str = "<yaml>", max_nodes: int = YAML_MAX_NODES
     ``max_nodes`` nodes, or refer to themselves, is refused before anything is built.
 
     Raises:
-        YAMLInputError: not valid YAML (with the line), or an alias bomb, naming ``source``.
+        YAMLInputError: not valid YAML (with the line), an alias bomb, or a key given twice in one mapping
+            (naming both lines), naming ``source``.
     """
     loader = _Loader(text)
     try:
@@ -196,6 +268,7 @@ def load_yaml(text: str, source: str = "<yaml>", max_nodes: int = YAML_MAX_NODES
         if node is None:
             return None
         _expanded_size(node, source, max_nodes)
+        _no_duplicate_keys(node, source)
         return loader.construct_document(node)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)

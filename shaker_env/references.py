@@ -54,6 +54,8 @@ from typing import Any
 import numpy as np
 from scipy import signal
 
+from shaker_env.io import last_line_cut_off
+
 
 @dataclass
 class Recording:
@@ -290,6 +292,10 @@ def _read_lines(path: str | Path) -> list[str]:
     lines = text.splitlines()
     if not any(line.strip() for line in lines):
         raise ReferenceFileError(path, f"the file is empty: expected {_LAYOUTS}")
+    if last_line_cut_off(text):
+        raise ReferenceFileError(path, "the last row is cut off (no line break after it, and fewer cells or "
+                                 "decimals than the rows before): the file was truncated; export or copy it again",
+                                 line=len(lines))
     return lines
 
 

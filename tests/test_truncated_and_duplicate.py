@@ -1,0 +1,98 @@
+"""Input that used to be read silently wrong: a file cut mid-number, a YAML key given twice, absurd seeds and
+histories (issue 18). Each is one line naming the file, line or field, exit code 2 on the command line."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ilc_trainer import cli
+from shaker_env import references
+from shaker_env.io import YAMLInputError, last_line_cut_off, load_yaml, read_csv
+
+ROOT = Path(__file__).resolve().parents[1]
+CI = ROOT / "configs" / "ci.yaml"
+
+
+def _walk_csv(n: int = 3000) -> str:
+    t = np.arange(n) / 1000.0
+    f = 700.0 + 150.0 * np.sin(2 * np.pi * 2.0 * t) + 12.345678
+    return "t_s,force_n\n" + "".join(f"{a:.6f},{b:.6f}\n" for a, b in zip(t, f))
+
+
+@pytest.mark.parametrize("cut", ["7", "712.3", "", "2.99"])
+def test_a_reference_cut_mid_row_is_an_error_naming_its_last_line(tmp_path: Path, cut: str) -> None:
+    text = _walk_csv()
+    rows = text.splitlines()
+    path = tmp_path / "walk.csv"
+    path.write_text("\n".join(rows[:-1]) + "\n" + (rows[-1][:len("2.999000,")] + cut if cut != "2.99" else cut))
+    with pytest.raises(references.ReferenceFileError, match=rf"walk.csv: line {len(rows)}: "):
+        references.load(path)
+
+
+def test_a_complete_last_row_without_its_line_break_is_read(tmp_path: Path) -> None:
+    path = tmp_path / "walk.csv"
+    path.write_text(_walk_csv().rstrip("\n"))
+    assert references.load(path).t_s.size == 3000
+    assert not last_line_cut_off("a,b\n1.00,2.00\n1.50,2.50\n2.00,3.00\n2.50,3.50")  # whole row, no line break
+    assert last_line_cut_off("a,b\n1.00,2.00\n1.50,2.50\n2.00,3.00\n2.50,3")
+
+
+def test_a_project_csv_cut_off_is_an_error_naming_the_line(tmp_path: Path) -> None:
+    path = tmp_path / "drive.csv"
+    path.write_text("t_s,voltage_v\n0,0.5\n0.001,1.25\n0.002,2")  # the writer ends every row with "\n"
+    with pytest.raises(ValueError, match=r"drive.csv: line 4: the last line has no line break"):
+        read_csv(path)
+    path.write_text("t_s,voltage_v\n0,0.5\n0.001,1.25\n0.002,2\n")
+    np.testing.assert_array_equal(read_csv(path)["voltage_v"], [0.5, 1.25, 2.0])
+
+
+def test_a_yaml_key_given_twice_names_the_key_and_both_lines(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    with pytest.raises(YAMLInputError, match=r"c.yaml: line 4: key 'hidden' is given twice \(first on line 2\)"):
+        load_yaml("ilc:\n  hidden: 16\n  m: 200\n  hidden: 32\n", "c.yaml")
+    assert load_yaml("base: &b {x: 1}\nother: {<<: *b, x: 2}\n") == {"base": {"x": 1}, "other": {"x": 2}}
+    cfg = tmp_path / "dup.yaml"
+    cfg.write_text("name: dup\nseed: 1\nreference: {synthetic: bouncing, duration_s: 2.0}\nseed: 2\n")
+    assert cli.main(["--config", str(cfg), "--out", str(tmp_path / "run"), "--rerun", "off"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "line 4: key 'seed' is given twice (first on line 2)" in err[0]
+    assert not (tmp_path / "run").exists()
+
+
+def _exit_code(args: list[str]) -> int:
+    try:
+        return cli.main(args)
+    except SystemExit as exc:  # argparse's own refusal (a non-integer --seed): its usage line, exit 2
+        return int(exc.code)
+
+
+@pytest.mark.parametrize("seed", ["100000000000000000000000", "1e23", "-1"])
+def test_an_absurd_seed_is_one_line_and_leaves_no_folder(tmp_path: Path, capsys: pytest.CaptureFixture,
+                                                        seed: str) -> None:
+    out = tmp_path / "run"
+    assert _exit_code(["--config", str(CI), "--out", str(out), "--rerun", "off", "--no-progress", "--seed", seed]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert "Traceback" not in "".join(err) and "seed" in err[-1]
+    assert not out.exists()
+
+
+def test_a_checkpoint_history_longer_than_its_iterations_is_refused(tmp_path: Path,
+                                                                   capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "run"
+    fast = ["--rerun", "off", "--no-progress", "--set", "ilc.max_iterations=1", "--set", "ilc.train.epochs=5",
+            "--set", "ilc.refine_steps=20", "--set", "output.figures=false"]
+    assert cli.main(["--config", str(CI), "--out", str(out), *fast]) == 0
+    state = out / "checkpoint" / "state.json"
+    doc = json.loads(state.read_text())
+    doc["history"] = doc["history"] * 100_000
+    state.write_text(json.dumps(doc))
+    kept = tmp_path / "kept"
+    shutil.copytree(out, kept)
+    assert cli.main(["--resume", str(out), "--no-progress", "--rerun", "off"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "state.json" in err[0] and "'history' holds 100000 iterations" in err[0]
+    assert (out / "metrics.json").read_bytes() == (kept / "metrics.json").read_bytes()
