@@ -75,7 +75,11 @@ def export(run_dir: str | Path, out: str | Path, *, play: int | None = None, fmt
            ramp_s: float = 0.5) -> dict[str, Any]:
     """Check and write the export; returns the sidecar document. Raises :class:`ExportError`."""
     run_dir, out = Path(run_dir), Path(out)
-    fmt = fmt or (out.suffix.lstrip(".").lower() if out.suffix.lstrip(".").lower() in FORMATS else "csv")
+    suffix = out.suffix.lstrip(".").lower()
+    if fmt is None and suffix and suffix not in FORMATS:  # x.flac must not silently hold a CSV
+        raise ExportError(f"--out {out}: unknown extension '.{suffix}': expected .{', .'.join(FORMATS)} "
+                          "(or name the format with --format)")
+    fmt = fmt or (suffix if suffix in FORMATS else "csv")
     if fmt not in FORMATS:
         raise ExportError(f"--format: expected one of {', '.join(FORMATS)}, got {fmt!r}")
     if not (isinstance(ramp_s, (int, float)) and np.isfinite(ramp_s) and ramp_s >= 0):

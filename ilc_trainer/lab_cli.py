@@ -12,9 +12,12 @@
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 from typing import Any
+
+import yaml
 
 from ilc_trainer import lab
 from ilc_trainer.cli_common import run_cli
@@ -70,6 +73,31 @@ def _plant_spec(path: Path | None) -> dict[str, Any] | None:
     return data.get("plant", data)
 
 
+#: Config sections a continued ``lab simulate`` may change: where results go, the loop's settings, the plant.
+_LOOP_SECTIONS = ("output", "lab", "plant")
+
+
+def _check_same_run(out: Path, config: Any, method: str) -> None:
+    """Refuse to continue the run in ``out`` with another method or another config (the loop's settings aside)."""
+    from ilc_trainer import rundir
+
+    manifest = rundir.read_manifest(out) or {}
+    if manifest.get("method", method) != method:
+        raise ConfigError(f"{out}: holds a {manifest['method']} run, not {method}: lab simulate continues a run only "
+                          "with its own method and config; choose another --out")
+    try:
+        saved = yaml.safe_load((out / "config.yaml").read_text(encoding="utf-8"))
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigError(f"{out / 'config.yaml'}: the run's config cannot be read ({exc})") from None
+    current = json.loads(json.dumps(config.to_dict(), default=str))
+    saved = saved if isinstance(saved, dict) else {}
+    differ = sorted(k for k in set(saved) | set(current) if k not in _LOOP_SECTIONS and saved.get(k) != current.get(k))
+    if differ:
+        raise ConfigError(f"{out}: holds the run of another config ({saved.get('name', '?')!r}; differs in "
+                          f"{', '.join(differ)}): lab simulate continues a run only with the config it was made "
+                          f"with; choose another --out or pass that config")
+
+
 def simulate(args: argparse.Namespace) -> int:
     """``lab simulate``: the method's run into ``--out`` (kept if already there), then the loop."""
     from baselines import registry
@@ -82,7 +110,9 @@ def simulate(args: argparse.Namespace) -> int:
     spec = _plant_spec(args.plant)
     plant = config.build_plant(spec, source=str(args.plant) if args.plant else None)
     out: Path = args.out
-    if not (out / "metrics.json").is_file():  # else: the loop goes on with the run (and plays) already there
+    if (out / "metrics.json").is_file():  # the loop goes on with the run (and plays) already there: the same one?
+        _check_same_run(out, config, args.method)
+    else:
         with rundir.open_run(out, method=args.method, config=config):
             if args.method == "ilc":  # with its checkpoint: the network lab.train_network trains on
                 from ilc_trainer import algorithm

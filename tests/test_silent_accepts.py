@@ -1,5 +1,6 @@
-"""Input that used to be read silently wrong: a file cut mid-number, a YAML key given twice, absurd seeds and
-histories (issue 18). Each is one line naming the file, line or field, exit code 2 on the command line."""
+"""Input that used to be read silently wrong or end in a traceback: a file cut mid-number, a YAML key given twice,
+absurd seeds and histories, another run continued, an unknown export extension (issue 18). Each is one line
+naming the file, line or field, exit code 2 on the command line."""
 
 from __future__ import annotations
 
@@ -96,3 +97,45 @@ def test_a_checkpoint_history_longer_than_its_iterations_is_refused(tmp_path: Pa
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "state.json" in err[0] and "'history' holds 100000 iterations" in err[0]
     assert (out / "metrics.json").read_bytes() == (kept / "metrics.json").read_bytes()
+
+
+def test_lab_simulate_continues_only_the_run_of_its_own_config(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    import yaml
+
+    from ilc_trainer import lab_cli
+
+    small = {"name": "small", "seed": 1, "robust": {"mismatch_pct": 0.0}, "output": {"rerun": "off", "figures": False},
+             "plant": {"mismatch_pct": 5.0, "seed": 2},
+             "reference": {"synthetic": "walking", "pace_hz": 2.0, "duration_s": 2.0, "seed": 5, "pad_samples": 500}}
+    cfg = tmp_path / "small.yaml"
+    cfg.write_text(yaml.safe_dump(small))
+    other = tmp_path / "other.yaml"
+    other.write_text(yaml.safe_dump({**small, "name": "other", "reference": {**small["reference"], "seed": 6}}))
+    out = tmp_path / "run"
+    base = ["simulate", "--out", str(out), "--method", "optimal", "--plays", "1", "--no-progress"]
+    assert lab_cli.main([*base, "--config", str(cfg)]) == 0
+    capsys.readouterr()
+    before = {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert lab_cli.main([*base, "--config", str(other)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "another config ('small'; differs in name, reference)" in err[0]
+    assert lab_cli.main([*base, "--config", str(cfg), "--method", "twr"]) == 2
+    assert "holds a optimal run, not twr" in capsys.readouterr().err
+    assert {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*") if p.is_file()} == before
+    # the same config goes on with the loop (a loop setting may change)
+    assert lab_cli.main([*base, "--config", str(cfg), "--set", "lab.max_level_step=0.25"]) == 0
+    assert (out / "lab" / "play03").is_dir()
+
+
+def test_export_refuses_an_extension_it_does_not_write(tmp_path: Path) -> None:
+    from conftest import finished_run
+
+    from ilc_trainer.export import ExportError, export
+
+    run = finished_run(tmp_path, {"name": "x", "reference": {"synthetic": "bouncing", "duration_s": 2.0},
+                                  "robust": {"mismatch_pct": 0.0}, "output": {"rerun": "off", "figures": False}})
+    with pytest.raises(ExportError, match=r"unknown extension '\.flac': expected \.csv, \.npy, \.wav"):
+        export(run, tmp_path / "x.flac")
+    assert not (tmp_path / "x.flac").exists() and not (tmp_path / "x.flac.json").exists()
+    export(run, tmp_path / "x.flac", fmt="wav")  # named explicitly: the user's choice
+    assert (tmp_path / "x.flac").read_bytes()[:4] == b"RIFF"
