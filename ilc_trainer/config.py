@@ -477,7 +477,7 @@ class Config(_Section):
             if not path.exists():
                 raise ConfigError(f"{self.source}: reference.file: {path} does not exist")
             try:
-                recording = references.load(path, progress=progress)
+                recording = references.load(path, progress=progress, max_duration_s=ref.max_duration_s)
                 return references.prepare(recording, fs_hz=ref.fs_hz, pad_samples=ref.pad_samples,
                                           max_duration_s=ref.max_duration_s, min_samples=window)
             except ValueError as exc:

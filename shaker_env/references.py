@@ -213,17 +213,26 @@ _LAYOUTS = ("a Loadsol ASCII export (line 4: units, starting with 'Time[secs]') 
 PROGRESS_MIN_ROWS = 100_000
 
 
-def load(path: str | Path, *, progress: bool = False) -> Recording:
+def load(path: str | Path, *, progress: bool = False, max_duration_s: float = math.inf) -> Recording:
     """Read a Loadsol ASCII export or a CSV, choosing the reader from the content (not the extension).
 
     Args:
         path: the file.
         progress: show a tqdm bar on stderr while parsing a long file (at least
             :data:`PROGRESS_MIN_ROWS` rows; only when stderr is a terminal, see :mod:`shaker_env.progress`).
+        max_duration_s: a recording whose first and last rows lie further apart is refused from those rows
+            alone, before the file is read in full (:func:`peek_span_s`); :func:`prepare` checks it exactly.
 
     Raises:
-        ReferenceFileError: the file is unreadable, empty, of an unknown layout, or malformed.
+        ReferenceFileError: the file is unreadable, empty, of an unknown layout, malformed, or (from its ends)
+            longer than ``max_duration_s``.
     """
+    if math.isfinite(max_duration_s):
+        span = peek_span_s(path)
+        if span is not None and span > max_duration_s:
+            raise ReferenceFileError(path, f"the recording lasts about {span:.1f} s (its first and last rows), more "
+                                     f"than max_duration_s = {max_duration_s:g} s; refused before reading it all "
+                                     "(cut it, or raise the bound with --set reference.max_duration_s=...)")
     lines = _read_lines(path)
     if _is_csv(lines):
         return _parse_csv(path, lines, progress)
@@ -278,6 +287,61 @@ def load_csv(path: str | Path, *, progress: bool = False) -> Recording:
             truncated row, non-numeric cell, non-monotonic time).
     """
     return _parse_csv(path, _read_lines(path), progress)
+
+
+#: Bytes :func:`peek_span_s` reads at each end of a file (a smaller file is simply read in full).
+PEEK_BYTES = 1 << 16
+
+
+def peek_span_s(path: str | Path) -> float | None:
+    """Seconds from the first to the last data row of a CSV or Loadsol file, read from its two ends only.
+
+    ``None`` where the ends do not tell (a small file, an unknown layout, a time column whose first rows give
+    an implausible rate, e.g. milliseconds): the full reader then gives its own answer.
+    """
+    try:
+        with open(path, "rb") as fh:
+            size = fh.seek(0, 2)
+            if size <= 2 * PEEK_BYTES:
+                return None
+            fh.seek(0)
+            head = fh.read(PEEK_BYTES)
+            fh.seek(size - PEEK_BYTES)
+            tail = fh.read()
+    except OSError:
+        return None
+    head_lines = head.removeprefix(b"\xef\xbb\xbf").decode("latin-1").splitlines()[:-1]  # the last may be cut
+    tail_lines = tail.decode("latin-1").splitlines()[1:]  # the first may start mid-row
+    if not any(line.strip() for line in head_lines):
+        return None
+    if _is_csv(head_lines):
+        header_at = _first_content_line(head_lines)
+        col = [c.strip().lower() for c in head_lines[header_at].split(",")].index("t_s")
+        sep, rows = ",", head_lines[header_at + 1:]
+    elif _is_loadsol(head_lines):
+        col, sep, rows = 0, "\t", head_lines[4:]
+    else:
+        return None
+
+    def times(lines: list[str]) -> list[float]:
+        out = []
+        for line in lines:
+            cells = line.split(sep)
+            try:
+                t = float(cells[col])
+            except (IndexError, ValueError):
+                continue
+            if math.isfinite(t):
+                out.append(t)
+        return out
+
+    first, last = times(rows)[:50], times(tail_lines)
+    if len(first) < 3 or not last or not first[-1] > first[0]:
+        return None
+    rate_hz = (len(first) - 1) / (first[-1] - first[0])
+    if not MIN_FILE_FS_HZ <= rate_hz <= MAX_FILE_FS_HZ:
+        return None
+    return last[-1] - first[0]
 
 
 def _read_lines(path: str | Path) -> list[str]:

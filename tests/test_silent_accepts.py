@@ -139,3 +139,25 @@ def test_export_refuses_an_extension_it_does_not_write(tmp_path: Path) -> None:
     assert not (tmp_path / "x.flac").exists() and not (tmp_path / "x.flac.json").exists()
     export(run, tmp_path / "x.flac", fmt="wav")  # named explicitly: the user's choice
     assert (tmp_path / "x.flac").read_bytes()[:4] == b"RIFF"
+
+
+def test_a_too_long_reference_is_refused_from_its_first_and_last_rows(tmp_path: Path) -> None:
+    """Two hours at 100 Hz, of which only the two ends are rows: the middle is junk the full reader would refuse
+    with another message, so the duration's refusal shows the file was not read in full."""
+    def rows(t0_s: float, n: int) -> str:
+        return "".join(f"{t0_s + i / 100:.2f},350.000,351.000\n" for i in range(n))
+
+    junk = "not a row\n" * (3 * references.PEEK_BYTES // 10)
+    path = tmp_path / "long.csv"
+    path.write_text("t_s,left_n,right_n\n" + rows(0.0, 5000) + junk + rows(7199.0, 101))
+    assert references.peek_span_s(path) == pytest.approx(7200.0)
+    with pytest.raises(references.ReferenceFileError, match=r"long.csv: the recording lasts about 7200\.0 s .*more "
+                                                            r"than max_duration_s = 600 s; refused before reading"):
+        references.load(path, max_duration_s=600.0)
+    with pytest.raises(references.ReferenceFileError, match=r"line 5002: "):
+        references.load(path)  # no bound: the full reader meets the junk
+    walk = ROOT / "data" / "gaitpdb" / "GaCo02_01_walk.csv"  # 121.2 s: within 600 s it is read, beyond 100 s not
+    assert references.peek_span_s(walk) == pytest.approx(121.17, abs=0.05)
+    assert references.load(walk, max_duration_s=600.0).t_s.size > 12_000
+    with pytest.raises(references.ReferenceFileError, match="about 121.2 s"):
+        references.load(walk, max_duration_s=100.0)
