@@ -6,8 +6,9 @@ a task function ``fn(task) -> dict`` of metrics (default :func:`run_task`: the m
 written by :func:`ilc_trainer.outputs.write_run`; ``scripts/robustness.py`` passes its own lab-loop
 simulation) and, once ``fn`` returned, writes :data:`TASK_FILE` (``task.json``: key, fingerprint,
 metrics) into the run directory. A task whose ``task.json`` has its fingerprint -- the SHA-256 of the
-resolved config (``output:`` aside), of the reference's samples (:func:`reference_sha256`, so an
-edited reference file or a changed generator is noticed) and of the plant -- is reused; so a killed
+resolved config (``output:`` aside), of what makes the reference (:func:`reference_sha256`: the file's
+bytes or the generator's version and seed, so an edited reference file or a new generator version is
+noticed, and a sweep is reused on another CPU too) and of the plant -- is reused; so a killed
 sweep resumes with the missing tasks only. A task that raises is reported with its error and the
 others go on.
 
@@ -197,11 +198,14 @@ def plant_id(plant: dict[str, Any] | None) -> str:
 
 
 def reference_sha256(config: Any) -> str:
-    """SHA-256 of the config's reference samples (``build_reference().force_n`` as float64 bytes) and rate."""
-    ref = config.build_reference()
-    h = hashlib.sha256(np.ascontiguousarray(ref.force_n, dtype=np.float64).tobytes())
-    h.update(f"|fs={float(ref.fs_hz)!r}|pad={int(ref.pad_samples)}".encode())
-    return h.hexdigest()
+    """SHA-256 of what makes the config's reference (:meth:`ilc_trainer.config.Config.reference_key`).
+
+    The file's bytes, or the generator's kind, version, seed and parameters, with the rate and padding: not
+    the samples, whose last bits differ between CPUs, so a sweep's runs are reused on another machine too.
+    The reference is built as well, so that a bad one is refused here, before any task runs.
+    """
+    config.build_reference()
+    return config.reference_key()
 
 
 def _comparable(cfg_dict: dict[str, Any]) -> dict[str, Any]:

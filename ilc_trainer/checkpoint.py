@@ -102,6 +102,7 @@ def save(run_dir: Path, state: TrainerState, config: Config) -> Path:
         "network_file": net_name,
         "arrays_file": arr_name,
         "reference_sha256": getattr(state, "reference_sha256", "") or None,
+        "reference_key": config.reference_key(),
         "config": _fingerprint(config),
     }
     path = folder / "state.json"
@@ -265,8 +266,14 @@ def load(run_dir: Path, state: TrainerState, config: Config, n_samples: int | No
     if saved != current:
         diff = sorted(_diff_keys(saved, current))
         raise CheckpointError(f"{path}: the checkpoint belongs to a different config (differs in: {', '.join(diff)})")
-    saved_ref, current_ref = doc.get("reference_sha256"), getattr(state, "reference_sha256", "")
-    if saved_ref and current_ref and saved_ref != current_ref:
+    # What made the reference (file bytes, generator and seed), not its samples, whose last bits differ between
+    # CPUs; a checkpoint from before the key existed is compared by its samples' hash.
+    if "reference_key" in doc:
+        changed = doc.get("reference_key") != config.reference_key()
+    else:
+        saved_ref, current_ref = doc.get("reference_sha256"), getattr(state, "reference_sha256", "")
+        changed = bool(saved_ref and current_ref and saved_ref != current_ref)
+    if changed:
         ref = config.reference
         what = f"the reference file {config.resolve(ref.file)}" if ref.file is not None else "the reference"
         raise CheckpointError(f"{path}: {what} changed since the checkpoint was written (its content hash "

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import copy
 import difflib
+import hashlib
+import json
 import os
 import typing
 from pathlib import Path
@@ -497,6 +499,31 @@ class Config(_Section):
             raise ConfigError(f"{self.source}: reference: {length_s:g} s is shorter than the observation window "
                               f"(ilc.m = {window} samples)")
         return out
+
+    def reference_key(self) -> str:
+        """SHA-256 of what makes the reference's samples, not of the samples themselves.
+
+        A file reference: the file's bytes and how it is prepared (rate, padding); a synthetic one: the
+        generator's kind, version, seed and parameters, rate and padding. Floats computed from these differ
+        between CPUs in their last bits (``sin``, ``exp``, filter design), so a key of the samples would make
+        a run resumed, or a sweep reused, on another machine look like another reference.
+
+        Raises:
+            ConfigError: the reference file cannot be read.
+        """
+        ref = self.reference
+        doc: dict[str, Any] = {"fs_hz": float(ref.fs_hz), "pad_samples": int(ref.pad_samples)}
+        if ref.file is not None:
+            path = self.resolve(ref.file)
+            try:
+                doc["file_sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
+            except OSError as exc:
+                raise ConfigError(f"{self.source}: reference.file: {path}: cannot be read ({exc.strerror or exc})") from None
+        else:
+            params = dict(ref.params)
+            params.setdefault("version", 1)  # an absent version is version 1 (references.synthetic)
+            doc.update(synthetic=ref.synthetic, seed=int(ref.seed), params=params)
+        return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
 
     def resolve(self, path: str | Path) -> Path:
         """A path from the config, resolved against the config file's folder."""

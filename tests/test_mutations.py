@@ -84,3 +84,4 @@ def test_a_checkpoint_restores_the_numpy_and_torch_random_streams(tmp_path: Path
     checkpoint.load(tmp_path, fresh, config)
     np.testing.assert_array_equal(fresh.rng.standard_normal(5), numpy_next)
     assert torch.equal(torch.rand(3), torch_next)
+
