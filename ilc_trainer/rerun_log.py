@@ -381,6 +381,8 @@ class RerunLogger:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         self.rrd_path = self.run_dir / rrd_name
         self._partial = self.run_dir / f"{rrd_name}.partial"
+        if self._partial.is_symlink():  # the sink would write through it into someone else's file
+            self._partial.unlink()
         blueprint = convergence_blueprint(extra_tabs, timeline)
         sinks: list[Any] = [rr.FileSink(str(self._partial))]
         if mode == "spawn":

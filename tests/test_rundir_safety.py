@@ -83,3 +83,18 @@ def test_a_linked_file_is_removed_as_a_link_and_its_target_kept(tmp_path: Path) 
     _a_run(out)
     assert thesis.read_text() == "mine\n"
     assert not (out / "metrics.json").is_symlink() and json.loads((out / "metrics.json").read_text()) == {"rmse_n": 1.0}
+
+
+def test_the_recording_never_writes_through_a_linked_partial_file(tmp_path: Path) -> None:
+    from ilc_trainer.rerun_log import RerunLogger
+
+    thesis = tmp_path / "thesis.pdf"
+    thesis.write_bytes(b"mine")
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "run.rrd.partial").symlink_to(thesis)
+    log = RerunLogger(out, name="t", config_yaml="", v_max=5.0, stroke_m=0.08)
+    log.log_scalars(0, rmse_n=1.0, opr_pct=1.0, best_rmse_n=1.0)
+    log.close()
+    assert thesis.read_bytes() == b"mine"
+    assert (out / "run.rrd").is_file() and not (out / "run.rrd").is_symlink()
