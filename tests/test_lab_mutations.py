@@ -20,6 +20,8 @@ CONFIG = {
     "reference": {"synthetic": "walking", "pace_hz": 2.0, "duration_s": 4.0, "seed": 5, "pad_samples": 500},
     "robust": {"mismatch_pct": 0.0},
     "output": {"rerun": "off", "figures": False},
+    # no refit: its plausibility guard would refuse the edited recordings below before the rules under test decide
+    "lab": {"refit": False},
 }
 
 
@@ -58,9 +60,9 @@ def test_a_confirmed_measurement_raises_the_level(run_dir, tmp_path):
     assert _next_level(run_dir) > level + 1e-9
 
 
-@pytest.mark.parametrize("gain", [1.8, 0.3])
+@pytest.mark.parametrize("gain", [1.55, 0.45])
 def test_a_measurement_that_does_not_confirm_the_prediction_never_raises_the_level(run_dir, tmp_path, gain):
-    """The force is 80 % larger (or 70 % smaller) than predicted, correlation 1, displacement as predicted:
+    """The force is 55 % larger (or smaller) than predicted, correlation 1, displacement as predicted:
     the loop must not trust the model with more level."""
     level, meas = _first_play(run_dir)
     settings = lab.open_run(run_dir).settings
