@@ -12,9 +12,12 @@ One ``lab next``, top to bottom (:func:`next_play`):
 
 1. read the DAQ file of the last play (``t_s`` plus ``acceleration_m_s2`` or ``force_n``, optionally
    ``displacement_m``) and place it on the drive's time grid by its time column (resampled);
-2. check it: long enough, finite, not clipped, correlated with the prediction, no lag beyond the bound;
+2. check it (:mod:`ilc_trainer.lab_checks`, each refusal one line): the time column and rate, live and
+   unclipped channels, correlated with the prediction (not inverted), no lag beyond the bound, no units
+   factor, the recording of this play and not an earlier one's, no abort rule hit;
 3. score the play against the reference at its level (RMSE, r, e, c, OPR, peak displacement, lag);
-4. refit the model (parameters and latency) from all plays and keep whichever predicts them better;
+4. refit the model (parameters and latency) from the latest plays within the plausibility region frozen at
+   ``lab init`` (a play only a shaker outside it explains is refused) and keep whichever predicts them better;
    with ``lab.train_network`` (trainer runs) also train the run's network on the measured plays and
    report its drive (:mod:`ilc_trainer.lab_network`);
 5. correct: one QP (:func:`shaker_env.qp.solve_qp`) from the measured state: the measured force and
@@ -22,9 +25,11 @@ One ``lab next``, top to bottom (:func:`next_play`):
    ``|V| <= v_max`` and the predicted displacement within the stroke less ``stroke_margin_m``, ending
    at rest, with the run-out the DAQ recorded as part of the horizon (target: no force);
 6. choose the next level: up by ``max_level_step`` when the measurement confirmed the prediction and
-   the stroke held, else held (or lowered after a stroke excess), always with the reason;
-7. write the play's files and the next play's drive and prediction, then ``status.json``,
-   ``report.md``, ``rmse_per_play.png`` and ``lab.rrd`` (a ``play`` timeline).
+   the stroke held, else held (or lowered after a stroke excess), then lowered until the drive passes the
+   shared check (the voltage; the stroke on the loop's model and the plausibility corners), with the reason;
+7. write the play's files and the next play's drive and prediction (with the current model's optimum and
+   whether the loop has converged), then ``status.json``, ``report.md``, ``rmse_per_play.png`` and
+   ``lab.rrd`` (a ``play`` timeline).
 
 Plays belong to their run: nothing deletes or replaces a play; the measured DAQ file is copied into
 its play folder; every file is written atomically; ``lab next`` with the file it already took is a
@@ -682,8 +687,6 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     earlier = {h["play"]: _measured_force(run, h["play"]) for h in history[:-1]}
     checks.check_right_play(src, k, meas.force_n[:n], pred_f[:n], earlier)
     checks.check_amplitude(src, gain)
-    checks.check_abort(src, meas.force_n, level * run.target_n, s.abort_force_factor, [], s.abort_rmse_growth)
-    t_checks = time.perf_counter()
 
     # 3: score
     metrics = score_play(run, level, meas.force_n, disp_meas, n)
@@ -695,6 +698,7 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     rmse_series = [float(h["measured"]["rmse_full_level_n"]) for h in history[:-1] if "measured" in h]
     checks.check_abort(src, meas.force_n, level * run.target_n, s.abort_force_factor,
                        [*rmse_series, metrics["rmse_full_level_n"]], s.abort_rmse_growth)
+    t_checks = time.perf_counter()
 
     # 4: refit from the latest plays (older ones were taken at other levels and add little), starting from
     # the previous refit where there was one; a fit outside the plausibility region refuses the play
