@@ -83,8 +83,19 @@ def _threads_within_cores(value: int) -> int:
     return value
 
 
+class WindowConfig(_Section):
+    """``reference.window:``: the part of a long recording file to replicate (file references only)."""
+
+    start_s: float = Field(0.0, ge=0, description="where the window starts, s after the file's first sample")
+    duration_s: float | None = Field(None, gt=0, description="its length, s (default: to the file's end)")
+
+
 class ReferenceConfig(_Strict):
-    """``reference:``: either ``synthetic: <kind>`` plus generator parameters, or ``file: <path>``."""
+    """``reference:``: either ``synthetic: <kind>`` plus generator parameters, or ``file: <path>``.
+
+    ``window: {start_s, duration_s}`` cuts a file reference (validated against the file's span); the
+    synthetic generators' own ``duration_s`` is one of their parameters and stays.
+    """
 
     model_config = ConfigDict(extra="allow", allow_inf_nan=False)
 
@@ -96,6 +107,7 @@ class ReferenceConfig(_Strict):
     pad_samples: int = Field(500, ge=0, description="zeros at both ends, samples (at most 60 s)")
     max_duration_s: float = Field(600.0, gt=0, le=86_400.0, description="longest reference accepted, s "
                                   "(memory and time grow with it; raise it knowingly)")
+    window: WindowConfig | None = Field(None, description="file references: the part of the file to use")
 
     @model_validator(mode="after")
     def _pad_bound(self) -> ReferenceConfig:
@@ -108,6 +120,8 @@ class ReferenceConfig(_Strict):
     def _one_source(self) -> ReferenceConfig:
         if (self.synthetic is None) == (self.file is None):
             raise ValueError("give exactly one of 'synthetic: <kind>' or 'file: <path>'")
+        if self.window is not None and self.file is None:
+            raise ValueError("window: only for a file reference (a synthetic one takes its own duration_s)")
         if self.file is not None and self.model_extra:
             declared = [n for n in type(self).model_fields if n != "synthetic"]
             hints = [f"{k!r}" + (f" (did you mean {c[0]!r}?)" if (c := difflib.get_close_matches(k, declared, n=1)) else "")
@@ -296,6 +310,29 @@ class RobustConfig(_Section):
                                             "uncertainty: nominal model only)")
 
 
+class DaqConfig(_Section):
+    """``daq:``: how the lab's DAQ files are named and scaled (:mod:`shaker_env.daq`), by canonical column.
+
+    ``columns`` maps a canonical name (``t_s``, ``voltage_v``, ``acceleration_m_s2``, ``force_n``,
+    ``displacement_m``) to the file's column, ``units`` gives the unit a column is in (overriding the
+    header's), ``sensitivity`` a raw-volt channel's sensitivity (``"100 mV/g"``). Used for reference
+    files, ``lab next`` and ``identify --config``.
+    """
+
+    columns: dict[str, str] = Field(default_factory=dict, description="canonical name -> the file's column")
+    units: dict[str, str] = Field(default_factory=dict, description="canonical name -> unit (g, mm, mV, kN, ms ...)")
+    sensitivity: dict[str, str] = Field(default_factory=dict, description="canonical name -> e.g. '100 mV/g'")
+    delimiter: Literal[",", ";", "\t"] | None = Field(None, description="default: detected")
+    decimal: Literal[".", ","] | None = Field(None, description="default: detected")
+
+    @model_validator(mode="after")
+    def _checked(self) -> DaqConfig:
+        from shaker_env.daq import DaqSpec, check_spec
+
+        check_spec(DaqSpec(self.columns, self.units, self.sensitivity, self.delimiter, self.decimal))
+        return self
+
+
 class LabConfig(_Section):
     """``lab:``: the play-measure-correct loop on the real shaker (``python -m ilc_trainer lab ...``)."""
 
@@ -309,7 +346,15 @@ class LabConfig(_Section):
                                 "shaker's v_limit_v; capped there)")
     min_correlation: float = Field(0.5, ge=0, le=1, description="least correlation of the measured with the "
                                    "predicted force for a file to be accepted")
-    max_lag_s: float = Field(0.05, ge=0, le=1, description="largest lag of the correlation peak accepted, s")
+    max_lag_s: float = Field(0.05, ge=0, le=1, description="largest lag of the correlation peak accepted, s "
+                             "(after the alignment)")
+    align: Literal["time", "loopback", "prediction"] | None = Field(
+        None, description="how a DAQ file is placed on the drive's time: 'time' (t_s = 0 at the drive's first "
+        "sample), 'loopback' (its voltage_v column matched to the drive: exact), 'prediction' (the force "
+        "cross-correlated with the prediction); default: loopback where the file has voltage_v, else prediction")
+    max_pretrigger_s: float = Field(2.0, ge=0, le=60, allow_inf_nan=False,
+                                    description="longest recording before the drive that loopback/prediction "
+                                                "alignment searches, s")
     max_prediction_error: float = Field(0.5, gt=0, allow_inf_nan=False,
                                         description="relative RMS difference of measured and predicted force "
                                                     "above which the level is not raised")
@@ -357,6 +402,7 @@ class Config(_Section):
     sb3: SB3Config = SB3Config()
     robust: RobustConfig = RobustConfig()
     lab: LabConfig = LabConfig()
+    daq: DaqConfig = DaqConfig()
     plant: dict[str, Any] | None = Field(None, description="a simulated plant to play on (shaker_env.plant.PlantSpec)")
     output: OutputConfig = OutputConfig()
 
@@ -475,7 +521,9 @@ class Config(_Section):
             if not path.exists():
                 raise ConfigError(f"{self.source}: reference.file: {path} does not exist")
             try:
-                recording = references.load(path, progress=progress)
+                recording = references.load(path, progress=progress, daq_spec=self.daq.model_dump())
+                if ref.window is not None:
+                    recording = references.window(recording, ref.window.start_s, ref.window.duration_s)
                 return references.prepare(recording, fs_hz=ref.fs_hz, pad_samples=ref.pad_samples,
                                           max_duration_s=ref.max_duration_s, min_samples=window)
             except ValueError as exc:

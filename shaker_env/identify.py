@@ -57,7 +57,6 @@ minutes), a larger amplifier gain or a shorter stroke reaches the end stops.
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import math
 import sys
@@ -138,6 +137,7 @@ class ShakerTestRecord:
         source: where it came from (file path or ``"<arrays>"``), for messages.
         response_column: the column the force came from (``acceleration_m_s2`` or ``force_n``).
         moving_mass_kg: the mass used to convert acceleration to force, kg.
+        reading: how the file was read (:attr:`shaker_env.daq.DaqRecording.description`; {} for arrays).
     """
 
     t_s: np.ndarray
@@ -147,51 +147,12 @@ class ShakerTestRecord:
     source: str = "<arrays>"
     response_column: str = "force_n"
     moving_mass_kg: float = ShakerParams.moving_mass_kg
+    reading: dict[str, Any] = field(default_factory=dict)
 
     @property
     def duration_s(self) -> float:
         """Record length, s."""
         return self.voltage_v.size / self.fs_hz
-
-
-def _file_line(path: Path, data_row: int) -> int:
-    """1-based line number in ``path`` of the ``data_row``-th data line (as ``np.loadtxt`` counts).
-
-    Only used on error paths: it re-reads the file to account for comments and blank lines.
-    """
-    seen_header = False
-    row = -1
-    with path.open(newline="", encoding="utf-8-sig") as fh:
-        for lineno, line in enumerate(fh, start=1):
-            if not line.split("#", 1)[0].strip():
-                continue
-            if not seen_header:
-                seen_header = True
-                continue
-            row += 1
-            if row == data_row:
-                return lineno
-    return -1
-
-
-def _explain_parse_error(path: Path, header_line: int, header: list[str], names: list[str]) -> str:
-    """Find the first line whose needed fields do not parse, for a clear message (error path only)."""
-    cols = {n: header.index(n) for n in names}
-    with path.open(newline="", encoding="utf-8-sig") as fh:
-        for lineno, line in enumerate(fh, start=1):
-            text = line.split("#", 1)[0].strip()
-            if lineno <= header_line or not text:
-                continue
-            fields = next(csv.reader([text]))
-            if len(fields) != len(header):
-                return (f"{path}: line {lineno} has {len(fields)} field(s), the header has {len(header)} "
-                        f"({','.join(header)})")
-            for name, j in cols.items():
-                try:
-                    float(fields[j])
-                except ValueError:
-                    return f"{path}: line {lineno}: column '{name}': cannot read {fields[j]!r} as a number"
-    return f"{path}: could not parse the data rows as numbers"
 
 
 def _check_signal(values: np.ndarray, name: str, source: str, unit: str, line_of: Any = None) -> None:
@@ -222,15 +183,22 @@ def _check_signal(values: np.ndarray, name: str, source: str, unit: str, line_of
             f"linear FRF estimate (at most {100 * MAX_SATURATED_FRACTION:g} % allowed): lower the test level")
 
 
-def read_test(path: str | Path, moving_mass_kg: float = ShakerParams.moving_mass_kg) -> ShakerTestRecord:
-    """Read a test CSV (``t_s,voltage_v,acceleration_m_s2`` or ``...,force_n``), validating it.
+def read_test(path: str | Path, moving_mass_kg: float = ShakerParams.moving_mass_kg,
+              daq_spec: Any = None) -> ShakerTestRecord:
+    """Read a test file (``t_s,voltage_v,acceleration_m_s2`` or ``...,force_n``), validating it.
 
-    With both response columns the acceleration (the measured quantity) is used. Lines starting with
-    ``#`` are comments. A signal with more than 1 % of its samples at its extremes counts as clipped
-    (so a binary, PRBS-like drive is refused: use random noise with a continuous distribution). Raises :class:`IdentificationError` naming the file, column and line for a
-    missing column, an unparsable or non-finite value, a non-uniform time column, or a constant or
-    clipped signal; ``FileNotFoundError`` if the file does not exist.
+    Read by :func:`shaker_env.daq.read`: CSV/TSV in any common dialect, TDMS or .mat, units in the
+    header (``Acc [g]``), a lab's names, units and sensitivities in ``daq_spec`` (the ``daq:`` block);
+    the rate is the row count over the span, checked against every step. With both response columns
+    the acceleration (the measured quantity) is used. Lines starting with ``#`` are comments. A signal
+    with more than 1 % of its samples at its extremes counts as clipped (so a binary, PRBS-like drive
+    is refused: use random noise with a continuous distribution). Raises :class:`IdentificationError`
+    naming the file, column and line for a missing column, an unparsable or non-finite value, a
+    non-uniform time column, or a constant or clipped signal; ``FileNotFoundError`` if the file does
+    not exist.
     """
+    from shaker_env import daq
+
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"{path}: test file not found")
@@ -238,56 +206,26 @@ def read_test(path: str | Path, moving_mass_kg: float = ShakerParams.moving_mass
         raise IdentificationError(f"{path}: is a directory, expected a CSV test file")
     if not (math.isfinite(moving_mass_kg) and moving_mass_kg > 0):
         raise IdentificationError(f"moving_mass_kg: expected a positive mass, got {moving_mass_kg!r}")
-    header: list[str] | None = None
-    header_line = 0
-    with path.open(newline="", encoding="utf-8-sig") as fh:
-        for header_line, line in enumerate(fh, start=1):  # noqa: B007 (the line number is used after the loop)
-            if line.split("#", 1)[0].strip():
-                header = [c.strip().lower() for c in next(csv.reader([line]))]  # case-insensitive, like references.load_csv
-                break
-    if header is None:
-        raise IdentificationError(f"{path}: empty file, expected a header row t_s,voltage_v,acceleration_m_s2")
-    missing = [c for c in REQUIRED_COLUMNS if c not in header]
-    response = next((c for c in RESPONSE_COLUMNS if c in header), None)
+    try:
+        rec = daq.read(path, daq_spec)
+    except daq.DaqFileError as exc:
+        raise IdentificationError(str(exc)) from None
+    found = [c["column"] for c in rec.description["columns"].values()] + list(rec.description["ignored"])
+    missing = [c for c in REQUIRED_COLUMNS if c not in rec]
+    response = next((c for c in RESPONSE_COLUMNS if c in rec), None)
     if missing or response is None:
         need = missing + ([] if response else ["acceleration_m_s2 (or force_n)"])
         raise IdentificationError(
-            f"{path}: missing column(s) {', '.join(need)}; found {header}; expected a header "
-            "t_s,voltage_v,acceleration_m_s2 (or t_s,voltage_v,force_n)")
-    names = ["t_s", "voltage_v", response]
-    cols = [header.index(c) for c in names]
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")  # loadtxt warns on an empty body; handled below
-            data = np.loadtxt(path, delimiter=",", comments="#", skiprows=header_line, usecols=cols,
-                              ndmin=2, dtype=float)
-    except ValueError:
-        raise IdentificationError(_explain_parse_error(path, header_line, header, names)) from None
-    if data.shape[0] < 2:
-        raise IdentificationError(f"{path}: fewer than two data rows after the header")
-    t_s, volts, resp = data[:, 0], data[:, 1], data[:, 2]
-
-    def line_of(i: int) -> int:
-        return _file_line(path, i)
-
-    if not np.all(np.isfinite(t_s)):
-        _check_signal(t_s, "t_s", str(path), "s", line_of)
-    dt = np.diff(t_s)
-    dt_med = float(np.median(dt))
-    if not dt_med > 0:
-        raise IdentificationError(f"{path}: column 't_s' is not increasing (median step {dt_med:g} s)")
-    off = np.abs(dt - dt_med) > 0.01 * dt_med
-    if off.any():
-        i = int(np.argmax(off)) + 1
-        raise IdentificationError(
-            f"{path}: column 't_s' is not uniformly sampled: step {dt[i - 1]:g} s at line {line_of(i)} "
-            f"(median {dt_med:g} s); the FRF needs a gap-free record at one rate")
+            f"{path}: missing column(s) {', '.join(need)}; found {found}; expected a header "
+            "t_s,voltage_v,acceleration_m_s2 (or t_s,voltage_v,force_n; units in brackets, e.g. 'Acc [g]')")
+    t_s, volts, resp = rec["t_s"], rec["voltage_v"], rec[response]
     unit = "m/s^2" if response == "acceleration_m_s2" else "N"
-    _check_signal(volts, "voltage_v", str(path), "V", line_of)
-    _check_signal(resp, response, str(path), unit, line_of)
+    _check_signal(volts, "voltage_v", str(path), "V", rec.line_of)
+    _check_signal(resp, response, str(path), unit, rec.line_of)
     force = resp * moving_mass_kg if response == "acceleration_m_s2" else resp
-    return ShakerTestRecord(t_s=t_s, voltage_v=volts, force_n=force, fs_hz=1.0 / dt_med, source=str(path),
-                            response_column=response, moving_mass_kg=float(moving_mass_kg))
+    return ShakerTestRecord(t_s=t_s, voltage_v=volts, force_n=force, fs_hz=rec.fs_hz, source=str(path),
+                            response_column=response, moving_mass_kg=float(moving_mass_kg),
+                            reading=rec.description)
 
 
 # -- FRF estimation ------------------------------------------------------------------------------
@@ -842,6 +780,7 @@ class IdentificationResult:
             "duration_s": self.record.duration_s,
             "response_column": self.record.response_column,
             "moving_mass_kg": self.record.moving_mass_kg,
+            "reading": self.record.reading,
             "frf": {"segment_samples": self.frf.segment_samples, "n_averages": self.frf.n_averages,
                     "window": self.frf.window, "overlap": 0.5, "f_min_hz": self.frf.f_min_hz,
                     "f_max_hz": self.frf.f_max_hz, "n_bins": int(self.frf.freqs_hz.size),
@@ -1025,7 +964,11 @@ def _parser() -> argparse.ArgumentParser:
                "  python -m shaker_env.identify --simulate --duration 600 --noise 0.02 --out test.csv\n"
                "  python -m shaker_env.identify --input test.csv --out shaker.yaml --plot frf.png",
         formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--input", type=Path, help="test CSV: t_s,voltage_v,acceleration_m_s2 (or force_n)")
+    ap.add_argument("--input", type=Path, help="test file: t_s,voltage_v,acceleration_m_s2 (or force_n); CSV/TSV in "
+                    "any dialect, units in the header (e.g. 'Acc [g]'), .tdms or .mat (shaker_env.daq)")
+    ap.add_argument("--daq", type=Path, default=None, metavar="YAML",
+                    help="the DAQ's column names, units and sensitivities: a YAML file with a daq: block (a config) "
+                         "or the block itself (columns:, units:, sensitivity:)")
     ap.add_argument("--out", type=Path, required=True,
                     help="identified ShakerParams YAML (or, with --simulate, the test CSV to write)")
     ap.add_argument("--plot", type=Path, default=None, help="write the FRF figure (PNG, like Fig. 4)")
@@ -1063,8 +1006,28 @@ def _parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _daq_block(path: Path) -> dict[str, Any]:
+    """The ``daq:`` block of a YAML file (a config's, or the file itself)."""
+    from shaker_env.io import load_yaml
+
+    try:
+        data = load_yaml(path.read_text(encoding="utf-8"), str(path))
+    except OSError as exc:
+        raise IdentificationError(f"--daq {path}: cannot be read ({exc.strerror or exc})") from None
+    if isinstance(data, dict) and "daq" in data:
+        data = data["daq"]
+    if not isinstance(data, dict) or set(data) - {"columns", "units", "sensitivity", "delimiter", "decimal"}:
+        raise IdentificationError(f"--daq {path}: expected a mapping with columns:, units:, sensitivity: "
+                                  "(optionally delimiter:, decimal:), or a config with a daq: block")
+    return data
+
+
 def _print_summary(res: IdentificationResult) -> None:
     rec, frf, fit, dg = res.record, res.frf, res.fit, res.diagnostics
+    if rec.reading:
+        from shaker_env.daq import DaqRecording
+
+        print("read " + DaqRecording({"t_s": rec.t_s}, rec.fs_hz, rec.reading).summary())
     resp = (f"force = {rec.moving_mass_kg:g} kg x {rec.response_column}" if rec.response_column == "acceleration_m_s2"
             else "force from force_n")
     print(f"test {rec.source}: {rec.duration_s:.1f} s at {rec.fs_hz:g} Hz, {resp}")
@@ -1099,7 +1062,10 @@ def _main(args: argparse.Namespace) -> int:
         return 0
     if args.input is None:
         raise IdentificationError("--input is required (or --simulate to write a synthetic test)")
-    res = identify(args.input, segment_samples=args.segment, f_min_hz=args.f_min, f_max_hz=args.f_max,
+    source: str | Path | ShakerTestRecord = args.input
+    if args.daq is not None:
+        source = read_test(args.input, moving_mass_kg=args.mass, daq_spec=_daq_block(args.daq))
+    res = identify(source, segment_samples=args.segment, f_min_hz=args.f_min, f_max_hz=args.f_max,
                    moving_mass_kg=args.mass, stroke_m=args.stroke, v_limit_v=args.v_limit,
                    delay_samples=args.delay_samples)
     _print_summary(res)

@@ -54,6 +54,9 @@ from typing import Any
 import numpy as np
 from scipy import signal
 
+from shaker_env.daq import MAX_FILE_FS_HZ, MIN_FILE_FS_HZ
+from shaker_env.daq import time_unit_hint as _time_unit_hint
+
 
 @dataclass
 class Recording:
@@ -185,6 +188,41 @@ def prepare(recording: Recording, fs_hz: float = 1000.0, pad_samples: int = 500,
     return Reference(pad(resampled, pad_samples), float(fs_hz), int(pad_samples), offset, meta)
 
 
+def window(recording: Recording, start_s: float, duration_s: float | None = None) -> Recording:
+    """The part of ``recording`` from ``start_s`` (s after its first sample) lasting ``duration_s`` (default: to the end).
+
+    Cut at whole samples (``round(start_s * fs_hz)``, ``round(duration_s * fs_hz)``); the file's
+    extra per-sample data in ``meta`` (``time_s``, Loadsol zones and IMU) is cut alike.
+
+    Raises:
+        ValueError: naming ``reference.window`` where the window does not lie within the recording's span.
+    """
+    fs = recording.fs_hz
+    n = recording.t_s.size
+    span_s = n / fs
+    if not (math.isfinite(start_s) and start_s >= 0):
+        raise ValueError(f"reference.window.start_s: expected a time >= 0 s, got {start_s!r}")
+    i0 = int(round(start_s * fs))
+    count = n - i0 if duration_s is None else int(round(duration_s * fs))
+    if i0 >= n or count < 2 or i0 + count > n:
+        end = "the end" if duration_s is None else f"{start_s + duration_s:g} s"
+        raise ValueError(f"reference.window: {start_s:g} s to {end} is not within the file's span of {span_s:g} s "
+                         f"({n} samples at {fs:g} Hz); expected start_s + duration_s <= {span_s:g} s")
+    cut = slice(i0, i0 + count)
+
+    def part(value: Any) -> Any:
+        if isinstance(value, np.ndarray) and value.ndim == 1 and value.size == n:
+            return value[cut].copy()
+        if isinstance(value, dict):
+            return {k: part(v) for k, v in value.items()}
+        return value
+
+    meta = part(dict(recording.meta))
+    meta["window"] = {"start_s": i0 / fs, "duration_s": count / fs, "first_sample": i0, "samples": count}
+    return Recording(recording.t_s[cut].copy(), recording.left_n[cut].copy(), recording.right_n[cut].copy(), fs,
+                     recording.n_dropouts, meta)
+
+
 # -- reading files -------------------------------------------------------------------------------
 
 
@@ -211,8 +249,12 @@ _LAYOUTS = ("a Loadsol ASCII export (line 4: units, starting with 'Time[secs]') 
 PROGRESS_MIN_ROWS = 100_000
 
 
-def load(path: str | Path, *, progress: bool = False) -> Recording:
-    """Read a Loadsol ASCII export or a CSV, choosing the reader from the content (not the extension).
+def load(path: str | Path, *, progress: bool = False, daq_spec: Any = None) -> Recording:
+    """Read a Loadsol ASCII export or a DAQ file, choosing the reader from the content (not the extension).
+
+    Anything that is not a Loadsol export is read by :func:`shaker_env.daq.read` (CSV/TSV in any dialect,
+    ``.tdms``, ``.mat``; ``daq_spec`` the config's ``daq:`` block), which needs ``t_s`` plus ``force_n`` or
+    ``left_n``/``right_n`` (by name, alias or ``daq.columns``).
 
     Args:
         path: the file.
@@ -222,12 +264,12 @@ def load(path: str | Path, *, progress: bool = False) -> Recording:
     Raises:
         ReferenceFileError: the file is unreadable, empty, of an unknown layout, or malformed.
     """
-    lines = _read_lines(path)
-    if _is_csv(lines):
-        return _parse_csv(path, lines, progress)
-    if _is_loadsol(lines):
-        return _parse_loadsol(path, lines, progress)
-    raise ReferenceFileError(path, f"unknown layout: expected {_LAYOUTS}", line=1)
+    # The first lines decide (a long DAQ file is not split into a list of lines: numpy reads it).
+    if Path(path).suffix.lower() not in (".tdms", ".mat"):
+        head = _read_head(path)
+        if _is_loadsol(head):
+            return _parse_loadsol(path, _read_lines(path), progress)
+    return _parse_csv(path, [], progress, daq_spec)
 
 
 def load_loadsol(path: str | Path, *, progress: bool = False) -> Recording:
@@ -264,18 +306,35 @@ def load_loadsol(path: str | Path, *, progress: bool = False) -> Recording:
     return _parse_loadsol(path, _read_lines(path), progress)
 
 
-def load_csv(path: str | Path, *, progress: bool = False) -> Recording:
+def load_csv(path: str | Path, *, progress: bool = False, daq_spec: Any = None) -> Recording:
     """Read a CSV with header ``t_s,force_n`` (one total force) or ``t_s,left_n,right_n``.
 
-    The header is case-insensitive and may carry other columns, which are ignored (listed in
-    ``meta["ignored_columns"]``). For a single force column, ``left_n`` holds it and ``right_n`` is
+    Read by :func:`shaker_env.daq.read`: any delimiter and decimal separator, units in the header
+    (``Force [kN]``), aliases. The header is case-insensitive and may carry other columns, which are
+    ignored (listed in ``meta["ignored_columns"]``). For a single force column, ``left_n`` holds it and ``right_n`` is
     zero. The rate comes from ``t_s`` as for Loadsol files; ``t_s`` is returned as the regular grid.
 
     Raises:
         ReferenceFileError: naming the file and line (empty file, missing or ambiguous columns,
             truncated row, non-numeric cell, non-monotonic time).
     """
-    return _parse_csv(path, _read_lines(path), progress)
+    return _parse_csv(path, [], progress, daq_spec)
+
+
+def _read_head(path: str | Path, n_lines: int = 4) -> list[str]:
+    """The first ``n_lines`` lines (decoded like :func:`_read_lines`); raises for an unreadable or empty file."""
+    try:
+        with open(path, "rb") as fh:
+            raw = b"".join(fh.readline() for _ in range(n_lines))
+    except OSError as exc:
+        raise ReferenceFileError(path, f"cannot read the file ({exc.strerror or exc})") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        text = raw.decode("latin-1")
+    if not text.strip():
+        raise ReferenceFileError(path, f"the file is empty: expected {_LAYOUTS}")
+    return text.splitlines()
 
 
 def _read_lines(path: str | Path) -> list[str]:
@@ -309,11 +368,6 @@ def _first_content_line(lines: list[str]) -> int:
     return next(i for i, line in enumerate(lines) if line.strip())
 
 
-def _is_csv(lines: list[str]) -> bool:
-    header = lines[_first_content_line(lines)]
-    return "," in header and "t_s" in [c.strip().lower() for c in header.split(",")]
-
-
 def _is_loadsol(lines: list[str]) -> bool:
     return len(lines) >= 4 and lines[3].split("\t")[0].strip().lower().startswith("time")
 
@@ -343,21 +397,6 @@ def _parse_row(path: str | Path, lineno: int, cells: list[str], names: list[str]
                                      + (" (or '-' for a lost packet)" if allow_dash else ""), lineno)
         values.append(value)
     return values
-
-
-#: Plausible rates of a force recording, Hz (Loadsol insoles: 100-200 Hz; a DAQ: up to tens of kHz).
-MIN_FILE_FS_HZ = 10.0
-MAX_FILE_FS_HZ = 100_000.0
-
-
-def _time_unit_hint(fs_hz: float) -> str:
-    """Which unit the time column is probably in, when seconds give an implausible rate."""
-    for unit, factor in (("milliseconds", 1e3), ("microseconds", 1e6)):
-        if MIN_FILE_FS_HZ <= fs_hz * factor <= MAX_FILE_FS_HZ:
-            return f": the time column looks like {unit} ({fs_hz * factor:.4g} Hz if it is)"
-    if fs_hz > MAX_FILE_FS_HZ:
-        return ": is the time column in minutes, or not a time?"
-    return ""
 
 
 def _sampling_rate_hz(path: str | Path, t_s: np.ndarray, line_nos: np.ndarray, column: str) -> float:
@@ -547,51 +586,42 @@ def _parse_loadsol(path: str | Path, lines: list[str], progress: bool = False) -
     return Recording(t_s, feet["left"], feet["right"], fs_hz, sum(dropouts.values()), meta)
 
 
-def _parse_csv(path: str | Path, lines: list[str], progress: bool = False) -> Recording:
-    h = _first_content_line(lines)
-    cols = [c.strip().lower() for c in lines[h].split(",")]
-    expected = "expected a header t_s,force_n or t_s,left_n,right_n (any case)"
+def _parse_csv(path: str | Path, lines: list[str], progress: bool = False,
+               daq_spec: Any = None) -> Recording:
+    """A delimited file through :func:`shaker_env.daq.read` (any dialect, units in the header), as a Recording."""
+    from shaker_env import daq
+
+    try:
+        rec = daq.read(path, daq_spec)
+    except daq.DaqFileError as exc:
+        if "no column read as" in exc.detail:
+            raise ReferenceFileError(path, f"unknown layout: expected {_LAYOUTS}", line=exc.line or 1) from None
+        raise ReferenceFileError(path, exc.detail, exc.line) from None
+    header_line = rec.description.get("header_line")
+    cols = list(rec.columns)
+    expected = "expected a header t_s,force_n or t_s,left_n,right_n (any case, any unit: e.g. 'Force [kN]')"
     has_force, has_pair = "force_n" in cols, "left_n" in cols and "right_n" in cols
-    if "t_s" not in cols or has_force == has_pair:
+    if has_force == has_pair:
         if has_force and has_pair:
             problem = "both force_n and left_n,right_n"
         else:
-            missing = [c for c in ("t_s",) if c not in cols]
-            if not has_force:
-                missing += ["force_n"] if not ({"left_n", "right_n"} & set(cols)) else \
-                    [c for c in ("left_n", "right_n") if c not in cols]
+            missing = [] if ({"left_n", "right_n"} & set(cols)) else ["force_n"]
+            missing += [c for c in ("left_n", "right_n") if ({"left_n", "right_n"} & set(cols)) and c not in cols]
             problem = "missing column(s) " + ", ".join(missing)
-        raise ReferenceFileError(path, f"header {lines[h].strip()!r}: {problem}; {expected}", h + 1)
-    dup = sorted({c for c in cols if c and cols.count(c) > 1})
-    if dup:
-        raise ReferenceFileError(path, f"header: column(s) {', '.join(dup)} appear twice", h + 1)
+        raise ReferenceFileError(path, f"header: {problem}; {expected}", header_line)
     wanted = ["t_s", "force_n"] if has_force else ["t_s", "left_n", "right_n"]
-    idx = [cols.index(w) for w in wanted]
-
-    rows: list[list[float]] = []
-    line_nos: list[int] = []
-    with _row_progress(path, len(lines) - h - 1, progress) as shown:
-        for lineno, line in shown(enumerate(lines[h + 1:], start=h + 2)):
-            if not line.strip():
-                continue
-            fields = line.split(",")
-            if len(fields) < len(cols):
-                raise ReferenceFileError(path, f"truncated row: {len(fields)} of {len(cols)} comma-separated "
-                                         f"values (header: {','.join(cols)})", lineno)
-            if any(f.strip() for f in fields[len(cols):]):
-                raise ReferenceFileError(path, f"{len(fields)} values but the header has {len(cols)} columns",
-                                         lineno)
-            rows.append(_parse_row(path, lineno, [fields[i] for i in idx], wanted, allow_dash=False))
-            line_nos.append(lineno)
-    if not rows:
-        raise ReferenceFileError(path, "no data rows after the header", h + 1)
-    data = np.asarray(rows, dtype=float)
-    fs_hz = _sampling_rate_hz(path, data[:, 0], np.asarray(line_nos), "t_s")
-    n = data.shape[0]
-    left, right = (data[:, 1], np.zeros(n)) if has_force else (data[:, 1], data[:, 2])
+    n = rec.n_samples
+    left, right = (rec["force_n"], np.zeros(n)) if has_force else (rec["left_n"], rec["right_n"])
+    for name, values in (("force_n", left), ("right_n", right)):
+        bad = ~np.isfinite(values)
+        if bad.any():
+            i = int(np.argmax(bad))
+            raise ReferenceFileError(path, f"column {rec.description['columns'].get(name, {}).get('column', name)!r}: "
+                                     "not a finite number", rec.line_of(i))
+    ignored = [str(c).lower() for c in rec.description["ignored"]] + [c for c in cols if c not in wanted]
     meta = {"source": str(path), "format": "csv", "layout": ",".join(wanted), "columns": cols,
-            "ignored_columns": [c for c in cols if c not in wanted], "time_s": data[:, 0].copy()}
-    return Recording(data[0, 0] + np.arange(n) / fs_hz, left, right, fs_hz, 0, meta)
+            "ignored_columns": ignored, "time_s": rec["t_s"].copy(), "reading": rec.description}
+    return Recording(rec["t_s"], left, right, rec.fs_hz, 0, meta)
 
 
 # -- synthetic references ------------------------------------------------------------------------

@@ -1,0 +1,689 @@
+"""One reader for what labs' DAQs write: CSV/TSV in any common dialect, LabVIEW TDMS and MATLAB .mat.
+
+:func:`read` returns SI arrays keyed by the canonical names
+
+==================== ========= ============================================== ====================
+canonical            SI unit   aliases (case-insensitive, before a unit)       units understood
+==================== ========= ============================================== ====================
+``t_s``              s         time, t, zeit, timestamp                        s, ms, us (µs)
+``voltage_v``        V         voltage, drive, loopback, excitation, spannung  V, mV
+``acceleration_m_s2`` m/s²     acc, accel, acceleration, a, beschleunigung     m/s², m/s^2, m/s2, g
+``force_n``          N         force, f, load, kraft                           N, kN
+``displacement_m``   m         disp, displacement, x, position, stroke, weg    m, cm, mm
+``left_n``/``right_n`` N       left, right (a reference's two insoles)         N, kN
+==================== ========= ============================================== ====================
+
+plus a :class:`DaqRecording` ``description``: the delimiter, decimal separator, units, scales,
+sensitivities, rate and its source, printable in one line (:meth:`DaqRecording.summary`) and saved as
+JSON. ``g`` is the standard gravity 9.80665 m/s² (what accelerometer data sheets and DAQ software use).
+
+Columns are named by a header cell ``name [unit]`` or ``name (unit)`` (``Time [s];Voltage [V];Acc [m/s^2]``),
+by a canonical name (its unit then is the SI one), or by an alias (no unit: SI is assumed and the
+description says so). A lab's own names, units and sensor sensitivities come from a :class:`DaqSpec`
+(``daq:`` in a config)::
+
+    daq: {columns: {acceleration_m_s2: "Acc"}, units: {acceleration_m_s2: g},
+          sensitivity: {acceleration_m_s2: "100 mV/g"}}
+
+A raw-volt channel (a column in V or mV that is not ``voltage_v``) needs a sensitivity
+(``"100 mV/g"``, ``"10 mV/N"``, ``"50 mV/mm"``, ``"1.02 V/(m/s²)"``).
+
+Dialects: the delimiter is detected from the header (tab, ``;`` or ``,``), the decimal separator from
+the first data rows (``,`` only where the delimiter is not ``,``); lines starting with ``#`` are comments.
+The rows are read by numpy (no Python list per row: a 34 MB file stays within a few times its size).
+
+The sample rate is the row count over the time span (or the file's own rate property: TDMS
+``wf_increment``, a .mat ``fs``/``fs_hz``/``dt`` variable), rounded to a whole hertz where within
+0.01 %, and checked against the steps: a backwards step, a gap (a step beyond 1.5 periods) or a stamp
+more than half a period off the regular grid is refused naming the line. ``t_s`` in the result is the
+regular grid ``t0 + i / fs_hz``.
+
+TDMS (npTDMS) and .mat v7.3 (h5py) need the optional extra ``pip install 'shaker-grf[daq]'``; .mat v5
+is read by scipy. Bad files raise :class:`DaqFileError` (a ``ValueError``) with one line naming the
+file, the line or column, and what was expected.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+import re
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: standard gravity, m/s² (the ``g`` of accelerometer sensitivities)
+STANDARD_GRAVITY_M_S2 = 9.80665
+
+#: canonical column -> its physical quantity
+QUANTITIES: dict[str, str] = {
+    "t_s": "time", "voltage_v": "voltage", "acceleration_m_s2": "acceleration", "force_n": "force",
+    "displacement_m": "displacement", "left_n": "force", "right_n": "force",
+}
+#: canonical column -> its SI unit (as written in messages)
+SI_UNITS: dict[str, str] = {"t_s": "s", "voltage_v": "V", "acceleration_m_s2": "m/s²", "force_n": "N",
+                            "displacement_m": "m", "left_n": "N", "right_n": "N"}
+#: the alias table (names a DAQ's export commonly gives; compared lower-case, spaces as underscores)
+ALIASES: dict[str, tuple[str, ...]] = {
+    "t_s": ("time", "t", "zeit", "timestamp"),
+    "voltage_v": ("voltage", "drive", "loopback", "excitation", "spannung"),
+    "acceleration_m_s2": ("acc", "accel", "acceleration", "a", "beschleunigung"),
+    "force_n": ("force", "f", "load", "kraft"),
+    "displacement_m": ("disp", "displacement", "x", "position", "stroke", "weg"),
+    "left_n": ("left",),
+    "right_n": ("right",),
+}
+#: unit text (lower-case) -> (quantity, factor to SI)
+UNITS: dict[str, tuple[str, float]] = {
+    "s": ("time", 1.0), "ms": ("time", 1e-3), "us": ("time", 1e-6), "µs": ("time", 1e-6), "μs": ("time", 1e-6),
+    "v": ("voltage", 1.0), "mv": ("voltage", 1e-3),
+    "n": ("force", 1.0), "kn": ("force", 1e3),
+    "m/s²": ("acceleration", 1.0), "m/s^2": ("acceleration", 1.0), "m/s2": ("acceleration", 1.0),
+    "m/s/s": ("acceleration", 1.0), "g": ("acceleration", STANDARD_GRAVITY_M_S2),
+    "m": ("displacement", 1.0), "cm": ("displacement", 1e-2), "mm": ("displacement", 1e-3),
+}
+#: file suffixes read as TDMS / MATLAB (everything else is read as delimited text)
+TDMS_SUFFIXES = (".tdms",)
+MAT_SUFFIXES = (".mat",)
+#: the extra that brings the optional readers
+EXTRA = "pip install 'shaker-grf[daq]'"
+
+#: Plausible rates of a recording, Hz (Loadsol insoles: 100-200 Hz; a DAQ: up to tens of kHz).
+MIN_FILE_FS_HZ = 10.0
+MAX_FILE_FS_HZ = 100_000.0
+#: a rate within this share of a whole hertz is that whole hertz (rounded stamps)
+RATE_ROUNDING = 1e-4
+
+
+class DaqFileError(ValueError):
+    """A file that cannot be read as a recording; the message names the file (and the line) and what was expected.
+
+    Attributes:
+        path: the file, as given.
+        line: 1-based line number, or ``None`` where the problem is not one line's.
+        detail: the message without the file and line.
+    """
+
+    def __init__(self, path: str | Path, message: str, line: int | None = None) -> None:
+        self.path = str(path)
+        self.line = line
+        self.detail = message
+        where = self.path if line is None else f"{self.path}: line {line}"
+        super().__init__(f"{where}: {message}")
+
+
+@dataclass(frozen=True)
+class DaqSpec:
+    """A lab's names, units and sensitivities (the ``daq:`` config block), by canonical column.
+
+    Attributes:
+        columns: canonical name -> the file's column (header name, with or without its unit; TDMS
+            ``channel`` or ``group/channel``; a .mat variable).
+        units: canonical name -> the unit the file holds it in (overrides the header's), e.g. ``g``, ``mV``.
+        sensitivity: canonical name -> a raw-volt channel's sensitivity, e.g. ``"100 mV/g"``.
+        delimiter: force the delimiter (``","``, ``";"``, ``"\\t"``); ``None``: detected.
+        decimal: force the decimal separator (``"."`` or ``","``); ``None``: detected.
+    """
+
+    columns: Mapping[str, str] = field(default_factory=dict)
+    units: Mapping[str, str] = field(default_factory=dict)
+    sensitivity: Mapping[str, str] = field(default_factory=dict)
+    delimiter: str | None = None
+    decimal: str | None = None
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any] | DaqSpec | None) -> DaqSpec:
+        """A spec from a mapping (e.g. ``DaqConfig.model_dump()``), checked (see :func:`check_spec`)."""
+        if isinstance(data, DaqSpec):
+            return data
+        data = dict(data or {})
+        spec = cls(columns=dict(data.get("columns") or {}), units=dict(data.get("units") or {}),
+                   sensitivity=dict(data.get("sensitivity") or {}), delimiter=data.get("delimiter"),
+                   decimal=data.get("decimal"))
+        check_spec(spec)
+        return spec
+
+
+def check_spec(spec: DaqSpec) -> None:
+    """Raise ``ValueError`` (naming ``daq.<key>.<column>``) for an unknown column, unit or sensitivity."""
+    for key in ("columns", "units", "sensitivity"):
+        for name in getattr(spec, key):
+            if name not in QUANTITIES:
+                raise ValueError(f"daq.{key}: unknown column {name!r}; expected one of {', '.join(QUANTITIES)}")
+    for name, unit in spec.units.items():
+        quantity, _ = _unit(unit, f"daq.units.{name}")
+        if quantity not in (QUANTITIES[name], "voltage"):
+            raise ValueError(f"daq.units.{name}: {unit!r} is a {quantity} unit; expected a {QUANTITIES[name]} unit "
+                             f"(or V/mV for a raw-volt channel with a sensitivity)")
+    for name, text in spec.sensitivity.items():
+        if name in ("t_s", "voltage_v"):
+            raise ValueError(f"daq.sensitivity.{name}: only a sensor channel has a sensitivity")
+        parse_sensitivity(text, name, f"daq.sensitivity.{name}")
+        unit = spec.units.get(name)
+        if unit is not None and UNITS[unit.strip().lower()][0] != "voltage":
+            raise ValueError(f"daq.sensitivity.{name}: the channel is given in {unit!r}; a sensitivity is for a raw "
+                             "channel in V or mV")
+    if spec.delimiter not in (None, ",", ";", "\t"):
+        raise ValueError(f"daq.delimiter: expected ',', ';' or a tab, got {spec.delimiter!r}")
+    if spec.decimal not in (None, ".", ","):
+        raise ValueError(f"daq.decimal: expected '.' or ',', got {spec.decimal!r}")
+    if spec.delimiter == "," and spec.decimal == ",":
+        raise ValueError("daq: a ',' delimiter cannot go with a ',' decimal separator")
+
+
+def _unit(text: str, where: str) -> tuple[str, float]:
+    key = str(text).strip().lower().replace(" ", "")
+    if key not in UNITS:
+        raise ValueError(f"{where}: unit {text!r} not understood; expected one of "
+                         "s, ms, us, V, mV, N, kN, m/s², m/s^2, g, m, cm, mm")
+    return UNITS[key]
+
+
+_SENSITIVITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(mV|V)\s*/\s*\(?\s*([^()]+?)\s*\)?\s*$",
+                          re.IGNORECASE)
+
+
+def parse_sensitivity(text: Any, column: str, where: str | None = None) -> float:
+    """Volts per SI unit of ``column`` from a sensitivity like ``"100 mV/g"`` or ``"1.02 V/(m/s²)"``.
+
+    Raises:
+        ValueError: naming ``where`` for a text that is not ``<number> <V|mV>/<unit of the column>``.
+    """
+    where = where or f"sensitivity of {column}"
+    m = _SENSITIVITY.match(str(text)) if isinstance(text, str) else None
+    if m is None:
+        raise ValueError(f"{where}: expected '<number> mV/<unit>' or '<number> V/<unit>' (e.g. '100 mV/g'), "
+                         f"got {text!r}")
+    value = float(m.group(1))
+    volts = value * (1e-3 if m.group(2).lower() == "mv" else 1.0)
+    quantity, factor = _unit(m.group(3), where)
+    if quantity != QUANTITIES.get(column):
+        raise ValueError(f"{where}: {m.group(3)!r} is a {quantity} unit, but {column} is a "
+                         f"{QUANTITIES.get(column)}")
+    if not (math.isfinite(volts) and volts > 0):
+        raise ValueError(f"{where}: expected a positive sensitivity, got {text!r}")
+    return volts / factor
+
+
+@dataclass
+class DaqRecording:
+    """A recording in SI units, by canonical name, with how the file was read.
+
+    Attributes:
+        columns: canonical name -> SI array (``t_s`` the regular grid ``t0 + i / fs_hz``).
+        fs_hz: the sampling rate, Hz.
+        description: delimiter, decimal, units, scales, sensitivities, rate and its source, the
+            source file: JSON-ready.
+        line_of: data row index -> 1-based file line (``None`` for a file without lines).
+    """
+
+    columns: dict[str, np.ndarray]
+    fs_hz: float
+    description: dict[str, Any]
+    line_of: Callable[[int], int | None] = field(default=lambda i: None, repr=False)
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.columns
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return self.columns[name]
+
+    @property
+    def n_samples(self) -> int:
+        """Rows (samples) read."""
+        return int(self.columns["t_s"].size)
+
+    def summary(self) -> str:
+        """The file's interpretation in one line (delimiter, decimal, rate, each column's unit and scale)."""
+        d = self.description
+        parts = [Path(d["source"]).name + ":", d["format"]]
+        if d.get("delimiter") is not None:
+            parts[-1] += f" {_DELIM_NAMES.get(d['delimiter'], repr(d['delimiter']))}-separated, decimal {d['decimal']!r},"
+        else:
+            parts[-1] += ","
+        parts.append(f"{self.n_samples} rows at {self.fs_hz:.6g} Hz ({d['rate_from']});")
+        cols = []
+        for name, c in d["columns"].items():
+            text = f"{name} <- {c['column']!r} [{c['unit']}]"
+            if c.get("sensitivity"):
+                text += f" / {c['sensitivity']}"
+            if c["scale"] != 1.0:
+                text += f" x{c['scale']:.6g}"
+            cols.append(text)
+        parts.append(", ".join(cols))
+        if d.get("ignored"):
+            parts.append(f"(ignored: {', '.join(map(str, d['ignored']))})")
+        return " ".join(parts)
+
+
+_DELIM_NAMES = {",": "comma", ";": "semicolon", "\t": "tab"}
+
+
+# -- naming columns ------------------------------------------------------------------------------
+_HEADER_UNIT = re.compile(r"^(.*?)\s*[\[(]\s*([^\[\]()]*(?:\([^()]*\))?[^\[\]()]*)\s*[\])]\s*$")
+
+
+def split_header(cell: str) -> tuple[str, str | None]:
+    """``("Acc", "m/s^2")`` from ``"Acc [m/s^2]"`` or ``"Acc (m/s^2)"``; ``(cell, None)`` without a unit."""
+    text = cell.strip().strip('"').strip()
+    m = _HEADER_UNIT.match(text)
+    if m and m.group(1).strip():
+        return m.group(1).strip(), m.group(2).strip()
+    return text, None
+
+
+def _norm(name: str) -> str:
+    return re.sub(r"[\s\-]+", "_", name.strip().lower())
+
+
+@dataclass
+class _Column:
+    canonical: str
+    index: int
+    header: str
+    unit: str
+    scale: float
+    sensitivity: str | None
+    unit_assumed: bool
+
+
+def map_columns(path: str | Path, headers: Sequence[str], spec: DaqSpec, line: int | None = None) -> tuple[list[_Column], list[str]]:
+    """Which file column is which canonical one, in which unit: ``(columns, ignored headers)``.
+
+    Raises:
+        DaqFileError: a column named twice, a ``daq.columns`` entry the file lacks, a unit not understood
+            or of the wrong quantity, a raw-volt channel without a sensitivity.
+    """
+    split = [split_header(h) for h in headers]
+    chosen: dict[str, int] = {}
+    for canonical, wanted in spec.columns.items():
+        key = _norm(split_header(str(wanted))[0])
+        hits = [i for i, (h, (name, _)) in enumerate(zip(headers, split))
+                if _norm(h) == _norm(str(wanted)) or _norm(name) == key]
+        if not hits:
+            raise DaqFileError(path, f"daq.columns.{canonical} = {wanted!r}: no such column (the file has "
+                               f"{', '.join(repr(h) for h in headers)})", line)
+        chosen[canonical] = hits[0]
+    taken = set(chosen.values())
+    for i, (name, _) in enumerate(split):
+        if i in taken:
+            continue
+        key = _norm(name)
+        canonical = next((c for c in QUANTITIES if key == c), None) or next(
+            (c for c, names in ALIASES.items() if key in names), None)
+        if canonical is None or canonical in spec.columns:
+            continue
+        if canonical in chosen:
+            raise DaqFileError(path, f"columns {headers[chosen[canonical]]!r} and {headers[i]!r} both read as "
+                               f"{canonical}: name the one to use with daq.columns.{canonical}", line)
+        chosen[canonical] = i
+    out = []
+    for canonical, i in chosen.items():
+        name, header_unit = split[i]
+        quantity = QUANTITIES[canonical]
+        unit = spec.units.get(canonical, header_unit)
+        assumed = unit is None
+        if assumed:
+            # a channel with a sensitivity is a raw voltage; otherwise SI is assumed (and said so)
+            unit = "V" if canonical in spec.sensitivity else SI_UNITS[canonical]
+        try:
+            unit_quantity, factor = _unit(unit, f"column {headers[i]!r} ({canonical})")
+        except ValueError as exc:
+            raise DaqFileError(path, str(exc), line) from None
+        sens_text = spec.sensitivity.get(canonical)
+        if unit_quantity == "voltage" and quantity != "voltage":
+            if sens_text is None:
+                raise DaqFileError(path, f"column {headers[i]!r} ({canonical}) is in {unit}: a raw sensor voltage; give "
+                                   f"its sensitivity, e.g. daq.sensitivity.{canonical}: \"100 mV/"
+                                   f"{ {'acceleration': 'g', 'force': 'N', 'displacement': 'mm'}[quantity] }\"", line)
+            factor = factor / parse_sensitivity(sens_text, canonical, f"daq.sensitivity.{canonical}")
+        elif sens_text is not None:
+            raise DaqFileError(path, f"daq.sensitivity.{canonical}: column {headers[i]!r} is in {unit}, not a raw "
+                               "voltage (V or mV); drop the sensitivity or set daq.units."
+                               f"{canonical}: V", line)
+        elif unit_quantity != quantity:
+            raise DaqFileError(path, f"column {headers[i]!r} ({canonical}): {unit!r} is a {unit_quantity} unit; "
+                               f"expected a {quantity} unit such as {SI_UNITS[canonical]}", line)
+        out.append(_Column(canonical, i, headers[i], str(unit), float(factor), sens_text, assumed))
+    ignored = [headers[i] for i in range(len(headers)) if i not in {c.index for c in out}]
+    return out, ignored
+
+
+# -- the rate ------------------------------------------------------------------------------------
+def time_unit_hint(fs_hz: float) -> str:
+    """Which unit the time column is probably in, when seconds give an implausible rate."""
+    for unit, factor in (("milliseconds", 1e3), ("microseconds", 1e6)):
+        if MIN_FILE_FS_HZ <= fs_hz * factor <= MAX_FILE_FS_HZ:
+            return f": the time column looks like {unit} ({fs_hz * factor:.4g} Hz if it is)"
+    if fs_hz > MAX_FILE_FS_HZ:
+        return ": is the time column in minutes, or not a time?"
+    return ""
+
+
+def check_rate(rec: DaqRecording, lo_hz: float = MIN_FILE_FS_HZ, hi_hz: float = MAX_FILE_FS_HZ) -> None:
+    """Raise :class:`DaqFileError` when the rate is implausible for a recording (with the time-unit hint)."""
+    if not lo_hz <= rec.fs_hz <= hi_hz:
+        raise DaqFileError(rec.description["source"], f"{rec.n_samples} samples at {rec.fs_hz:.4g} Hz: outside the "
+                           f"plausible {lo_hz:g}-{hi_hz:g} Hz{time_unit_hint(rec.fs_hz)}; expected the time in seconds "
+                           "(or its unit in the header, e.g. 'Time [ms]')")
+
+
+def rate_from_stamps(path: str | Path, t_s: np.ndarray, line_of: Callable[[int], int | None],
+                     column: str = "t_s") -> float:
+    """The rate from the row count over the span, checked against every step (see the module docstring)."""
+    n = t_s.size
+    if n < 2:
+        raise DaqFileError(path, f"only {n} data row(s): need at least 2 samples")
+    if not np.all(np.isfinite(t_s)):
+        i = int(np.argmax(~np.isfinite(t_s)))
+        raise DaqFileError(path, f"{column}: not a finite time", line_of(i))
+    steps = np.diff(t_s)
+    back = np.flatnonzero(steps < 0)
+    if back.size:
+        i = int(back[0]) + 1
+        raise DaqFileError(path, f"{column}: time goes backwards ({t_s[i]:g} s after {t_s[i - 1]:g} s); expected a "
+                           "non-decreasing time column", line_of(i))
+    span = float(t_s[-1] - t_s[0])
+    if not span > 0:
+        raise DaqFileError(path, f"{column}: time does not advance (all rows at {t_s[0]:g} s)")
+    fs = (n - 1) / span
+    period = 1.0 / fs
+    big = np.flatnonzero(steps > 1.5 * period)
+    if big.size:
+        i = int(big[0]) + 1
+        raise DaqFileError(path, f"{column} is not uniformly sampled: a step of {steps[i - 1]:.6g} s at line "
+                           f"{line_of(i)} where {n} rows over {span:.6g} s give {period:.6g} s ({fs:.6g} Hz): rows "
+                           "missing? expected a gap-free record at one rate")
+    dev = np.abs(t_s - (t_s[0] + np.arange(n) * period))
+    worst = int(np.argmax(dev))
+    if dev[worst] > 0.5 * period:
+        raise DaqFileError(path, f"{column} is not uniformly sampled: the stamp at line {line_of(worst)} is "
+                           f"{dev[worst]:.3g} s off the regular grid of {fs:.6g} Hz (more than half a period): jitter "
+                           "or a change of rate; expected evenly sampled rows")
+    whole = round(fs)
+    return float(whole) if whole > 0 and abs(fs - whole) <= RATE_ROUNDING * fs else float(fs)
+
+
+# -- delimited text ------------------------------------------------------------------------------
+def _decode(path: Path, raw: bytes) -> str:
+    try:
+        return raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        return raw.decode("latin-1")  # DAQ software on Windows writes its code page (µs, m/s²)
+
+
+def _detect_delimiter(header: str, forced: str | None) -> str:
+    if forced is not None:
+        return forced
+    for d in ("\t", ";", ","):
+        if d in header:
+            return d
+    return ","
+
+
+def _number_line_scan(text: str, start: int) -> Callable[[int], int | None]:
+    """Data row index -> file line, for the rows after the header at line ``start`` (comments and blanks skipped)."""
+
+    def line_of(i: int) -> int | None:
+        row = -1
+        for lineno, line in enumerate(text[_offset_of_line(text, start):].splitlines(), start=start + 1):
+            s = line.strip()
+            if not s or s.startswith("#"):
+                continue
+            row += 1
+            if row == i:
+                return lineno
+        return None
+
+    return line_of
+
+
+def _offset_of_line(text: str, line: int) -> int:
+    """Character offset just after line ``line`` (1-based) of ``text``."""
+    pos = 0
+    for _ in range(line):
+        nl = text.find("\n", pos)
+        if nl < 0:
+            return len(text)
+        pos = nl + 1
+    return pos
+
+
+def _read_text(path: Path, spec: DaqSpec) -> DaqRecording:
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise DaqFileError(path, f"cannot read the file ({exc.strerror or exc})") from None
+    if b"\x00" in raw[:4096]:
+        raise DaqFileError(path, "a binary file, not delimited text: a TDMS file needs the suffix .tdms, a MATLAB "
+                           "file .mat")
+    text = _decode(path, raw)
+    del raw
+    # the header: the first line that is neither blank nor a comment
+    pos, lineno, header = 0, 0, None
+    while pos < len(text):
+        nl = text.find("\n", pos)
+        end = len(text) if nl < 0 else nl
+        lineno += 1
+        line = text[pos:end].strip()
+        pos = end + 1
+        if line and not line.startswith("#"):
+            header = line
+            break
+    if header is None:
+        raise DaqFileError(path, "the file is empty: expected a header row of column names, then the rows")
+    header_line = lineno
+    delim = _detect_delimiter(header, spec.delimiter)
+    headers = [h.strip().strip('"').strip() for h in header.split(delim)]
+    cols, ignored = map_columns(path, headers, spec, header_line)
+    body = text[pos:]
+    # the decimal separator: ',' where the delimiter is not one and the first data rows hold commas
+    decimal = spec.decimal
+    first_rows = [ln for ln in body[:20000].splitlines()[:50] if ln.strip() and not ln.lstrip().startswith("#")]
+    if decimal is None:
+        decimal = "," if delim != "," and any("," in ln for ln in first_rows) else "."
+    if decimal == "," and any("." in c and "," in c for ln in first_rows for c in ln.split(delim)):
+        raise DaqFileError(path, "cells hold both '.' and ',' (thousands separators?): expected plain numbers "
+                           "with one decimal separator", header_line + 1)
+    line_of = _number_line_scan(text, header_line)
+    if not cols:
+        raise DaqFileError(path, f"header {header!r}: no column read as one of {', '.join(QUANTITIES)} "
+                           f"({_DELIM_NAMES.get(delim, delim)}-separated); name them, e.g. 'Time [s]{delim}Acc [g]', "
+                           "or map them with daq.columns", header_line)
+    if decimal == ",":
+        body = body.replace(",", ".")
+    usecols = [c.index for c in cols]
+    try:
+        data = np.loadtxt(io.StringIO(body), delimiter=delim, usecols=usecols, comments="#", ndmin=2, dtype=float)
+    except ValueError:
+        data = None
+    if data is None or data.shape[0] == 0:
+        _explain_rows(path, text, header_line, delim, decimal, headers, cols)
+        raise DaqFileError(path, "no data rows after the header", header_line)
+    del body
+    rate_prop = None
+    desc = {"format": "tsv" if delim == "\t" else "csv", "delimiter": delim, "decimal": decimal,
+            "header_line": header_line}
+    return _assemble(path, {c.canonical: data[:, k] for k, c in enumerate(cols)}, cols, ignored, desc, line_of,
+                     rate_prop)
+
+
+def _explain_rows(path: Path, text: str, header_line: int, delim: str, decimal: str, headers: list[str],
+                  cols: list[_Column]) -> None:
+    """Find the first row numpy could not read and raise naming its line (error path only)."""
+    for lineno, line in enumerate(text[_offset_of_line(text, header_line):].splitlines(), start=header_line + 1):
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        cells = s.split(delim)
+        if len(cells) < max(c.index for c in cols) + 1:
+            raise DaqFileError(path, f"truncated row: {len(cells)} of {len(headers)} "
+                               f"{_DELIM_NAMES.get(delim, delim)}-separated values (header: {delim.join(headers)})",
+                               lineno)
+        for c in cols:
+            cell = cells[c.index].strip()
+            try:
+                float(cell.replace(",", ".") if decimal == "," else cell)
+            except ValueError:
+                what = "an empty cell" if not cell else repr(cell)
+                hint = ""
+                if decimal == "." and "," in cell:
+                    hint = f" (a decimal comma? set daq.decimal: ',' or use ';' as the delimiter)"
+                raise DaqFileError(path, f"column {c.header!r}: {what} is not a finite number{hint}", lineno) from None
+
+
+# -- TDMS and MATLAB -----------------------------------------------------------------------------
+def _read_tdms(path: Path, spec: DaqSpec) -> DaqRecording:
+    try:
+        from nptdms import TdmsFile
+    except ImportError:
+        raise DaqFileError(path, f"reading TDMS files needs npTDMS, in the optional extra: {EXTRA}") from None
+    try:
+        tdms = TdmsFile.read(path)
+    except Exception as exc:  # npTDMS raises ValueError, KeyError, struct.error ... on a damaged file
+        raise DaqFileError(path, f"not a readable TDMS file ({type(exc).__name__}: {exc})") from None
+    names, arrays, units, increments, offsets = [], [], [], [], []
+    for group in tdms.groups():
+        for ch in group.channels():
+            props = ch.properties
+            names.append(f"{group.name}/{ch.name}")
+            arrays.append(np.asarray(ch[:], dtype=float))
+            units.append(props.get("unit_string") or props.get("NI_UnitDescription"))
+            increments.append(props.get("wf_increment"))
+            offsets.append(float(props.get("wf_start_offset", 0.0) or 0.0))
+    # a channel is matched by its own name or group/channel; the header cell carries the unit property
+    headers = []
+    for full, unit in zip(names, units):
+        short = full.split("/", 1)[1]
+        headers.append(f"{short} [{unit}]" if unit and str(unit).strip() else short)
+    spec_cols = {k: (v.split("/", 1)[1] if "/" in v and v in names else v) for k, v in spec.columns.items()}
+    spec = DaqSpec(spec_cols, spec.units, spec.sensitivity, spec.delimiter, spec.decimal)
+    cols, ignored = map_columns(path, headers, spec)
+    return _binary(path, "tdms", cols, ignored, arrays, increments, offsets, "wf_increment")
+
+
+def _read_mat(path: Path, spec: DaqSpec) -> DaqRecording:
+    head = path.read_bytes()[:128] if path.is_file() else b""
+    variables: dict[str, np.ndarray] = {}
+    if b"MATLAB 7.3" in head or head.startswith(b"\x89HDF"):
+        try:
+            import h5py
+        except ImportError:
+            raise DaqFileError(path, f"reading MATLAB v7.3 files needs h5py, in the optional extra: {EXTRA}") from None
+        try:
+            with h5py.File(path, "r") as fh:
+                for key, item in fh.items():
+                    if isinstance(item, h5py.Dataset) and item.dtype.kind in "fiu":
+                        variables[key] = np.asarray(item[()], dtype=float)
+        except OSError as exc:
+            raise DaqFileError(path, f"not a readable MATLAB v7.3 file ({exc})") from None
+        fmt = "mat v7.3"
+    else:
+        from scipy import io as sio
+
+        try:
+            raw = sio.loadmat(path, squeeze_me=False)
+        except (ValueError, TypeError, NotImplementedError, OSError) as exc:
+            raise DaqFileError(path, f"not a readable MATLAB file ({exc})") from None
+        variables = {k: np.asarray(v, dtype=float) for k, v in raw.items()
+                     if not k.startswith("__") and isinstance(v, np.ndarray) and v.dtype.kind in "fiu"}
+        fmt = "mat v5"
+    rate = None
+    rate_name = None
+    for key in ("fs_hz", "fs", "Fs", "sample_rate", "samplerate"):
+        if key in variables and variables[key].size == 1:
+            rate, rate_name = float(variables.pop(key).ravel()[0]), key
+            break
+    if rate is None:
+        for key in ("dt", "dt_s"):
+            if key in variables and variables[key].size == 1:
+                dt = float(variables.pop(key).ravel()[0])
+                rate, rate_name = (1.0 / dt if dt > 0 else math.nan), key
+                break
+    vectors = {k: v.ravel() for k, v in variables.items() if v.ndim <= 2 and min(v.shape or (1,)) == 1 and v.size > 1}
+    headers = list(vectors)
+    cols, ignored = map_columns(path, headers, spec)
+    arrays = [vectors[h] for h in headers]
+    increments = [None if rate is None else 1.0 / rate] * len(headers)
+    return _binary(path, fmt, cols, ignored, arrays, increments, [0.0] * len(headers), rate_name)
+
+
+def _binary(path: Path, fmt: str, cols: list[_Column], ignored: list[str], arrays: list[np.ndarray],
+            increments: list[Any], offsets: list[float], rate_name: str | None) -> DaqRecording:
+    if not cols:
+        raise DaqFileError(path, f"no channel read as one of {', '.join(QUANTITIES)}; name them (e.g. 'Acc' with "
+                           "unit 'g') or map them with daq.columns")
+    sizes = {c.header: arrays[c.index].size for c in cols}
+    if len(set(sizes.values())) > 1:
+        raise DaqFileError(path, "channels of different lengths: " + ", ".join(f"{k} {v}" for k, v in sizes.items())
+                           + "; expected one sample per channel and time")
+    data = {c.canonical: arrays[c.index] for c in cols}
+    rate_prop = None
+    if "t_s" not in data:
+        inc = next((increments[c.index] for c in cols if increments[c.index]), None)
+        if inc is None or not (math.isfinite(float(inc)) and float(inc) > 0):
+            raise DaqFileError(path, f"no time channel and no rate property ({rate_name or 'wf_increment'}): "
+                               "expected a time channel, or the rate")
+        n = next(iter(data.values())).size
+        t0 = offsets[cols[0].index]
+        rate_prop = (1.0 / float(inc), rate_name or "wf_increment")
+        data["t_s"] = t0 + np.arange(n) * float(inc)
+        cols = [_Column("t_s", -1, rate_name or "wf_increment", "s", 1.0, None, False), *cols]
+    return _assemble(path, data, cols, ignored, {"format": fmt, "delimiter": None, "decimal": None},
+                     lambda i: None, rate_prop)
+
+
+# -- assembling ----------------------------------------------------------------------------------
+def _assemble(path: Path, data: dict[str, np.ndarray], cols: list[_Column], ignored: list[str], desc: dict[str, Any],
+              line_of: Callable[[int], int | None], rate_prop: tuple[float, str] | None) -> DaqRecording:
+    if "t_s" not in data:
+        raise DaqFileError(path, "no time column: expected one named t_s, 'Time [s]' (or ms, us), or mapped with "
+                           "daq.columns.t_s", desc.get("header_line"))
+    by_name = {c.canonical: c for c in cols}
+    out = {}
+    for name, values in data.items():
+        out[name] = np.asarray(values, dtype=float) * by_name[name].scale
+    t = out["t_s"]
+    if rate_prop is not None:
+        fs, rate_from = float(rate_prop[0]), f"file property {rate_prop[1]}"
+        if t.size < 2:
+            raise DaqFileError(path, f"only {t.size} sample(s): need at least 2")
+    else:
+        fs, rate_from = rate_from_stamps(path, t, line_of, by_name["t_s"].header), "rows over span"
+    out["t_s"] = t[0] + np.arange(t.size) / fs
+    desc = dict(desc, source=str(path), rows=int(t.size), fs_hz=fs, rate_from=rate_from, t0_s=float(t[0]),
+                columns={c.canonical: {"column": c.header, "unit": c.unit + (" (assumed)" if c.unit_assumed else ""),
+                                       "scale": c.scale, "sensitivity": c.sensitivity} for c in cols},
+                ignored=list(ignored))
+    return DaqRecording(out, fs, desc, line_of)
+
+
+def read(path: str | Path, spec: DaqSpec | Mapping[str, Any] | None = None) -> DaqRecording:
+    """Read a DAQ file (CSV/TSV, ``.tdms``, ``.mat``) into SI arrays by canonical name (see the module docstring).
+
+    Args:
+        path: the file; the suffix picks TDMS or MATLAB, anything else is delimited text.
+        spec: the lab's ``daq:`` block (columns, units, sensitivities; :class:`DaqSpec` or a mapping).
+
+    Raises:
+        DaqFileError: one line naming the file (and line or column) and what was expected.
+        FileNotFoundError: the file does not exist.
+    """
+    path = Path(path)
+    try:
+        spec = DaqSpec.from_mapping(spec)
+    except ValueError as exc:
+        raise DaqFileError(path, str(exc)) from None
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such file")
+    if path.is_dir():
+        raise DaqFileError(path, "is a directory, expected a recording file")
+    suffix = path.suffix.lower()
+    if suffix in TDMS_SUFFIXES:
+        return _read_tdms(path, spec)
+    if suffix in MAT_SUFFIXES:
+        return _read_mat(path, spec)
+    return _read_text(path, spec)
