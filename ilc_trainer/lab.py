@@ -33,15 +33,13 @@ no-op, so a crash between two steps loses nothing.
 
 from __future__ import annotations
 
-import csv
 import hashlib
-import io
 import json
 import math
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -192,13 +190,15 @@ class MeasuredPlay:
     """A DAQ file placed on the drive's time grid.
 
     Attributes:
-        force_n: measured force on the grid ``k / fs`` (drive and the run-out the file covers), N.
+        force_n: measured force on the model's grid ``k / fs`` (drive and the run-out the file covers), N.
         displacement_m: measured displacement on the same grid, m (``None``: no sensor).
         covered: samples of the grid the file covers (at least the drive).
         file_fs_hz: the file's own sampling rate, Hz.
         resampled: whether the file was resampled onto the grid.
         sha256: the file's content hash.
         raw: the file's bytes (copied into the play folder).
+        reading: how the file was read and aligned (:mod:`shaker_env.daq`'s description plus ``align``
+            and ``summary``, the one line ``lab next`` prints): JSON-ready, for ``measured.json``.
     """
 
     force_n: np.ndarray
@@ -208,70 +208,48 @@ class MeasuredPlay:
     resampled: bool
     sha256: str
     raw: bytes
+    reading: dict[str, Any] = field(default_factory=dict)
 
 
-def _rows_one_by_one(path: Path, lines: list[tuple[int, str]], names: list[str], wanted: tuple[int, ...]) -> np.ndarray:
-    """The data rows parsed one at a time (CSV quoting allowed); :class:`LabError` names the first bad line."""
-    rows = []
-    for lineno, ln in lines[1:]:
-        cells = next(csv.reader([ln]))
-        if len(cells) < len(names):
-            raise LabError(f"{path}: line {lineno}: {len(cells)} values, expected {len(names)}")
-        try:
-            vals = [float(cells[c]) for c in wanted]
-        except ValueError:
-            raise LabError(f"{path}: line {lineno}: not a number in {ln.strip()[:60]!r}") from None
-        if not all(math.isfinite(v) for v in vals):
-            raise LabError(f"{path}: line {lineno}: NaN or infinite value")
-        rows.append(vals)
-    return np.asarray(rows, dtype=float).reshape(len(rows), len(wanted))
+def read_measured(path: Path, fs_hz: float, n_drive: int, n_total: int, moving_mass_kg: float, *,
+                  drive_v: np.ndarray | None = None, predicted_n: np.ndarray | None = None,
+                  daq_spec: Any = None, align: str | None = "time", max_pretrigger_s: float = 2.0,
+                  max_lag_s: float = 0.05) -> MeasuredPlay:
+    """Read a DAQ file (:func:`shaker_env.daq.read`) and place it on the model's grid ``k / fs_hz``, ``k < n_total``.
 
-
-def read_measured(path: Path, fs_hz: float, n_drive: int, n_total: int, moving_mass_kg: float) -> MeasuredPlay:
-    """Read a DAQ file and place it on the grid ``k / fs_hz``, ``k = 0 .. n_total - 1`` by its time column.
-
+    The drive's start on the file's clock comes from ``align`` (:func:`ilc_trainer.lab_align.drive_start_s`;
+    ``None``: ``loopback`` where the file has ``voltage_v``, else ``prediction``); the model's sample ``k`` is
+    then the file's row at ``start + (k + 1) / fs_hz`` (the DAQ's one-sample convention, as in ``identify``).
     The file may start before and end after the drive and have another rate (linear interpolation).
     Raises :class:`LabError` naming the file (and the line) for anything that cannot be the response.
     """
+    from ilc_trainer.lab_align import AlignmentError, drive_start_s
+    from shaker_env import daq
+
     try:
         raw = path.read_bytes()
     except OSError as exc:
         raise LabError(f"{path}: cannot be read ({exc.strerror or exc})") from None
     try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise LabError(f"{path}: not a text (UTF-8) CSV file") from None
-    lines = [(i + 1, ln) for i, ln in enumerate(text.splitlines()) if ln.strip() and not ln.lstrip().startswith("#")]
-    if not lines:
-        raise LabError(f"{path}: empty file (expected a header t_s,acceleration_m_s2 or t_s,force_n)")
-    header_line, header = lines[0]
-    names = [c.strip().lower() for c in next(csv.reader([header]))]
-    if "t_s" not in names or not ({"acceleration_m_s2", "force_n"} & set(names)):
-        raise LabError(f"{path}: line {header_line}: expected columns t_s and acceleration_m_s2 or force_n "
-                       f"(optionally displacement_m), got {', '.join(names)}")
-    col_t = names.index("t_s")
-    col_f = names.index("force_n") if "force_n" in names else names.index("acceleration_m_s2")
-    col_x = names.index("displacement_m") if "displacement_m" in names else None
-    wanted = (col_t, col_f) + ((col_x,) if col_x is not None else ())
-    try:  # the fast path; a file it cannot read is read row by row, for the message naming the line
-        data = np.loadtxt(io.StringIO("\n".join(ln for _, ln in lines[1:])), delimiter=",", usecols=wanted,
-                          ndmin=2, dtype=float)
-        if data.shape[0] != len(lines) - 1 or not np.all(np.isfinite(data)):
-            raise ValueError("ragged or not finite")
-    except ValueError:
-        data = _rows_one_by_one(path, lines, names, wanted)
-    if data.shape[0] < 16:
-        raise LabError(f"{path}: only {data.shape[0]} samples: too short to be the response to a {n_drive}-sample "
-                       "drive")
-    t = data[:, 0]
-    dt = np.diff(t)
-    if np.any(dt <= 0):
-        bad = int(np.argmax(dt <= 0)) + 1
-        raise LabError(f"{path}: line {lines[1 + bad][0]}: time does not increase")
-    file_fs = 1.0 / float(np.median(dt))
-    force = data[:, 1] * (moving_mass_kg if names[col_f] == "acceleration_m_s2" else 1.0)
-    disp = data[:, 2] if col_x is not None else None
-    for values, label in ((force, names[col_f]), (disp, "displacement_m")):
+        rec = daq.read(path, daq_spec)
+    except daq.DaqFileError as exc:
+        raise LabError(str(exc)) from None
+    force_col = "force_n" if "force_n" in rec else "acceleration_m_s2" if "acceleration_m_s2" in rec else None
+    if force_col is None:
+        found = [c["column"] for c in rec.description["columns"].values()] + list(rec.description["ignored"])
+        raise LabError(f"{path}: line {rec.description.get('header_line', 1)}: expected columns t_s and "
+                       f"acceleration_m_s2 or force_n (optionally displacement_m, voltage_v; units in brackets, e.g. "
+                       f"'Acc [g]'), got {', '.join(map(str, found))}")
+    t = rec["t_s"]
+    force = rec[force_col] * (moving_mass_kg if force_col == "acceleration_m_s2" else 1.0)
+    disp = rec["displacement_m"] if "displacement_m" in rec else None
+    loop = rec["voltage_v"] if "voltage_v" in rec else None
+    for values in (force, disp, loop):
+        if values is not None and not np.all(np.isfinite(values)):
+            raise LabError(f"{path}: line {rec.line_of(int(np.argmax(~np.isfinite(values))))}: NaN or infinite value")
+    if t.size < 16:
+        raise LabError(f"{path}: only {t.size} samples: too short to be the response to a {n_drive}-sample drive")
+    for values, label in ((force, force_col), (disp, "displacement_m")):
         if values is None:
             continue
         peak = np.max(np.abs(values))
@@ -280,18 +258,36 @@ def read_measured(path: Path, fs_hz: float, n_drive: int, n_total: int, moving_m
         if peak > 0 and run >= CLIP_RUN_SAMPLES:
             raise LabError(f"{path}: {label} is clipped: {run} consecutive samples at +-{peak:.6g} "
                            "(the DAQ's range was exceeded); lower the range's gain or the level and play again")
-    grid = np.arange(n_total) / fs_hz
-    t_end_drive = (n_drive - 1) / fs_hz
+    mode = align or ("loopback" if loop is not None else "prediction")
+    try:
+        where = drive_start_s(mode, t, fs_hz, drive_v=drive_v, loopback_v=loop,
+                              predicted_n=None if predicted_n is None else predicted_n[:n_drive], force_n=force,
+                              max_pretrigger_s=max_pretrigger_s, keep_clock_within_s=max_lag_s)
+    except AlignmentError as exc:
+        raise LabError(f"{path}: {exc}") from None
+    start = float(where["drive_start_s"])
+    file_fs = rec.fs_hz
     tol = 0.5 / max(fs_hz, file_fs)
-    if t[0] > tol or t[-1] < t_end_drive - tol:
-        raise LabError(f"{path}: covers {t[0]:.4g} s to {t[-1]:.4g} s, but the drive runs from 0 to {t_end_drive:.4g} s "
-                       "(t_s = 0 at the drive's first sample): too short, or not the response to this drive")
+    first, last_drive = start + 1.0 / fs_hz, start + n_drive / fs_hz
+    if t[0] > first + tol or t[-1] < last_drive - tol:
+        raise LabError(f"{path}: covers {t[0]:.4g} s to {t[-1]:.4g} s, but the drive's response runs from "
+                       f"{first:.4g} to {last_drive:.4g} s on its clock (aligned by {mode}; one sample after each "
+                       "drive sample): too short, or not the response to this drive")
+    grid = start + (np.arange(n_total) + 1.0) / fs_hz
     covered = int(min(n_total, np.searchsorted(grid, t[-1] + tol, side="right")))
-    resampled = abs(file_fs - fs_hz) > 1e-6 * fs_hz or abs(t[0]) > 1e-9 or t.size < covered
     g = grid[:covered]
+    offset = (g[0] - t[0]) * file_fs
+    resampled = abs(file_fs - fs_hz) > 1e-6 * fs_hz or abs(offset - round(offset)) > 1e-6
     f_grid = np.interp(g, t, force)
     x_grid = np.interp(g, t, disp) if disp is not None else None
-    return MeasuredPlay(f_grid, x_grid, covered, file_fs, bool(resampled), hashlib.sha256(raw).hexdigest(), raw)
+    reading = dict(rec.description, align=where)
+    how = mode + (" (the file's clock kept)" if where.get("clock_kept") else "")
+    reading["summary"] = (f"{rec.summary()}; aligned by {how}: the drive starts at {start:.6g} s "
+                          f"({1e3 * where['pretrigger_s']:.1f} ms after the recording's start"
+                          + (f", correlation {where['correlation']:.3f}" if where["correlation"] is not None else "")
+                          + ")")
+    return MeasuredPlay(f_grid, x_grid, covered, file_fs, bool(resampled), hashlib.sha256(raw).hexdigest(), raw,
+                        reading)
 
 
 def longest_run(mask: np.ndarray) -> int:
@@ -526,7 +522,10 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
         raise LabError(f"{measured_path}: no such file (the DAQ recording of play {k})")
 
     # 1-2: read and align
-    meas = read_measured(measured_path, run.fs_hz, n, n_total, run.model.params.moving_mass_kg)
+    meas = read_measured(measured_path, run.fs_hz, n, n_total, run.model.params.moving_mass_kg, drive_v=drive,
+                         predicted_n=pred["force_n"], daq_spec=run.config.daq.model_dump(),
+                         align=run.settings.align, max_pretrigger_s=run.settings.max_pretrigger_s,
+                         max_lag_s=run.settings.max_lag_s)
     horizon = meas.covered
     pred_f = pred["force_n"][:horizon]
     # 2: check
@@ -551,7 +550,7 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     metrics.update(lag_ms=1e3 * lag / run.fs_hz, lag_correlation=lag_corr, correlation=corr,
                    prediction_error=pred_err, sha256=meas.sha256, file=str(measured_path.resolve()),
                    file_fs_hz=meas.file_fs_hz, resampled=meas.resampled, covered_samples=horizon,
-                   displacement_measured=disp_meas is not None)
+                   displacement_measured=disp_meas is not None, reading=meas.reading)
 
     # 4: refit from every measured play so far (this one included)
     # The latest REFIT_PLAYS plays (older ones were taken at other levels and add little), starting from
@@ -850,7 +849,7 @@ def simulate(run_dir: str | Path, plant: Any, n_plays: int, *, level: float | No
         drive = read_drive(d / "drive.csv")
         meas = plant.play(drive)
         daq = d.parent / f"daq_play{info['play']:02d}.csv"
-        atomic_write_csv(daq, meas.columns(moving_mass_kg=run.model.params.moving_mass_kg))
+        atomic_write_csv(daq, meas.columns(moving_mass_kg=run.model.params.moving_mass_kg, drive_v=drive))
         row: dict[str, Any] = {"play": info["play"], "level": info["level"]}
         if judge:
             clean = plant.response(drive)

@@ -36,8 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("next", help="take the DAQ file of the last play and write the next play")
     p.add_argument("run_dir", type=Path)
     p.add_argument("--measured", type=Path, required=True, metavar="FILE",
-                   help="CSV: t_s plus acceleration_m_s2 or force_n, optionally displacement_m (t_s = 0 at the "
-                        "drive's first sample)")
+                   help="the DAQ file (CSV/TSV in any dialect, .tdms, .mat; shaker_env.daq): t_s plus "
+                        "acceleration_m_s2 or force_n, optionally displacement_m and the loopback voltage_v; units "
+                        "in brackets ('Acc [g]') or a daq: block; placed on the drive by lab.align")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     p = sub.add_parser("status", help="the plays so far")
     p.add_argument("run_dir", type=Path)
@@ -123,6 +124,8 @@ def main(argv: list[str] | None = None) -> int:
                           f"play {res['next']['play']} (nothing changed)")
                     return 0
                 m, nxt = res["measured"], res["next"]
+                if m.get("reading", {}).get("summary"):
+                    print(f"read {m['reading']['summary']}")
                 print(f"play {res['play']}: measured RMSE {m['rmse_n']:.3f} N at {m['level']:.0%} "
                       f"({m['rmse_full_level_n']:.3f} N at 100 %), r {m['r']:.3f}, c {m['c']:.3f}, lag {m['lag_ms']:+.1f} ms"
                       + (f", refit used (NRMSE {res['refit']['nrmse_model']:.3f} -> {res['refit']['nrmse_fit']:.3f})"

@@ -105,7 +105,11 @@ def corner_models(model: ShakerModel, region: dict[str, float]) -> list[ShakerMo
 
 @dataclass
 class Measurement:
-    """What a lab measures while a drive plays (sample ``k`` at ``k / fs_hz`` after the drive's first sample).
+    """What a lab measures while a drive plays, on the model's grid (sample ``k`` is ``force_n[k]`` of the model).
+
+    A DAQ that writes and reads on one clock reads the model's sample ``k`` when it writes the drive's
+    sample ``k + 1``: at ``(k + 1) / fs_hz`` after the drive's first sample (:attr:`t_s`; the one-sample
+    convention of :mod:`shaker_env.identify` and the lab loop).
 
     Attributes:
         force_n: force on the structure (moving mass x its measured acceleration), N.
@@ -119,19 +123,30 @@ class Measurement:
 
     @property
     def t_s(self) -> np.ndarray:
-        """Sample times, s."""
-        return np.arange(self.force_n.size) / self.fs_hz
+        """The DAQ's read times of the samples, s after the drive's first sample (``(k + 1) / fs_hz``)."""
+        return (np.arange(self.force_n.size) + 1.0) / self.fs_hz
 
-    def columns(self, moving_mass_kg: float | None = None) -> dict[str, np.ndarray]:
-        """The DAQ file's columns: ``t_s``, ``acceleration_m_s2`` (with ``moving_mass_kg``) or ``force_n``,
-        and ``displacement_m`` where measured."""
-        cols: dict[str, np.ndarray] = {"t_s": self.t_s}
+    def columns(self, moving_mass_kg: float | None = None,
+                drive_v: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """The DAQ file's columns, one row per clock tick from the drive's first sample (``t_s = k / fs_hz``).
+
+        Row ``k`` holds what is read when the drive's sample ``k`` is written: the rest state in row 0,
+        then the response to ``V[..k-1]``. Columns: ``t_s``, ``voltage_v`` (the loopback of ``drive_v``,
+        0 V after it; only with ``drive_v``), ``acceleration_m_s2`` (with ``moving_mass_kg``) or ``force_n``,
+        and ``displacement_m`` where measured.
+        """
+        n = self.force_n.size
+        cols: dict[str, np.ndarray] = {"t_s": np.arange(n + 1) / self.fs_hz}
+        if drive_v is not None:
+            drive = np.asarray(drive_v, dtype=float)[: n + 1]
+            cols["voltage_v"] = np.concatenate([drive, np.zeros(n + 1 - drive.size)])
+        read = np.concatenate([[0.0], self.force_n])
         if moving_mass_kg is not None:
-            cols["acceleration_m_s2"] = self.force_n / moving_mass_kg
+            cols["acceleration_m_s2"] = read / moving_mass_kg
         else:
-            cols["force_n"] = self.force_n
+            cols["force_n"] = read
         if self.displacement_m is not None:
-            cols["displacement_m"] = self.displacement_m
+            cols["displacement_m"] = np.concatenate([[0.0], self.displacement_m])
         return cols
 
 

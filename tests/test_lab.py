@@ -151,7 +151,8 @@ def test_each_bad_measured_file_is_refused_naming_it_and_nothing_is_written(run_
     before = sorted(p.name for p in (run_dir / "lab").rglob("*"))
     for what, (path, needle) in _bad_files(tmp_path, meas).items():
         with pytest.raises(lab.LabError) as err:
-            lab.next_play(run_dir, path)
+            # a late response is only an error on the file's own clock (lab.align: prediction would align it)
+            lab.next_play(run_dir, path, ["lab.align=time"] if what == "late" else [])
         assert str(path) in str(err.value), what
         assert needle in str(err.value), (what, str(err.value))
         assert sorted(p.name for p in (run_dir / "lab").rglob("*")) == before, what
