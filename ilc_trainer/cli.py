@@ -37,7 +37,6 @@ def build_parser() -> argparse.ArgumentParser:
     add_common_args(parser, config_required=False)
     parser.add_argument("--resume", type=Path, default=None, metavar="DIR",
                         help="continue the interrupted run in DIR from its last checkpoint")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
     return parser
 
 

@@ -27,6 +27,7 @@ def add_common_args(parser: argparse.ArgumentParser, config_required: bool = Tru
     parser.add_argument("--rerun", choices=["save", "spawn", "connect", "off"], default=None,
                         help="Rerun logging: save run.rrd (default), spawn a viewer, connect to one, or off")
     parser.add_argument("--rerun-url", default=None, help="gRPC URL for --rerun connect")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
 def config_from_args(args: argparse.Namespace) -> Config:

@@ -25,18 +25,21 @@ from __future__ import annotations
 
 import copy
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import torch
 
-from ilc_trainer import checkpoint
-from ilc_trainer.algorithm import brake_window, initial_state, observation_spec, rollout
 from ilc_trainer.config import Config, load_config
-from ilc_trainer.network import InverseMLP, train_rprop
 from shaker_env.limits import make_safe
 from shaker_env.metrics import rmse
 from shaker_env.model import ShakerModel
+
+if TYPE_CHECKING:
+    from ilc_trainer.network import InverseMLP
+
+# torch (through checkpoint, algorithm and network) is imported where a network is used, not by
+# ``import ilc_trainer.lab``: `lab status`, `lab next` without lab.train_network and `--help` start in well
+# under a second instead of several.
 
 #: measured plays the network learns from (the latest)
 NETWORK_PLAYS = 4
@@ -46,6 +49,8 @@ NETWORK_DRIVE_NAME = "network_drive.csv"
 
 def has_network(run_dir: Path) -> bool:
     """Whether ``run_dir`` is a trainer run with a checkpointed network."""
+    from ilc_trainer import checkpoint
+
     return (checkpoint.checkpoint_dir(Path(run_dir)) / "state.json").is_file()
 
 
@@ -57,6 +62,8 @@ def network_drive(net: InverseMLP, config: Config, model: ShakerModel, reference
     padding (its last ``pad_samples``), drive and run-out within ``stroke_m`` on ``model`` and on its
     robust region's corners.
     """
+    from ilc_trainer.algorithm import brake_window, observation_spec, rollout
+
     ref = np.asarray(reference_n, dtype=float)
     drive = rollout(net, observation_spec(config), model, ref, np.array([offset_n])).drive_v[0]
     safe = make_safe(model, drive, v_max_v, brake_samples=brake_window(pad_samples, ref.size, model.fs_hz),
@@ -75,6 +82,12 @@ def learn_plant(run_dir: Path, pairs: list[tuple[np.ndarray, np.ndarray]], model
     """
     if not has_network(run_dir):
         return {"used": False, "reason": "not a trainer run (no checkpoint/ with a network)"}
+    import torch
+
+    from ilc_trainer import checkpoint
+    from ilc_trainer.algorithm import initial_state, observation_spec
+    from ilc_trainer.network import train_rprop
+
     config = load_config(Path(run_dir) / "config.yaml")  # as trained: the checkpoint's fingerprint
     torch.set_num_threads(config.ilc.threads)
     state = initial_state(config)

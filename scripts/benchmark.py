@@ -1,6 +1,6 @@
 """The project's speed and quality targets, measured side by side in one run.
 
-    python scripts/benchmark.py [--quick] [--only env,optimal,trainer,identify,lab] [--out benchmark.json]
+    python scripts/benchmark.py [--quick] [--only env,optimal,trainer,identify,lab,startup] [--out benchmark.json]
     python scripts/benchmark.py --only paper      # one real iteration at the paper's exact settings
 
 Each section lives in ``scripts/bench/<name>.py`` as ``run(quick) -> dict`` with a ``targets_met``
@@ -21,10 +21,10 @@ from pathlib import Path
 from typing import Any
 
 BENCH_DIR = Path(__file__).resolve().parent / "bench"
-SECTIONS = ("env", "optimal", "trainer", "identify", "lab", "paper")
+SECTIONS = ("env", "optimal", "trainer", "identify", "lab", "startup", "paper")
 #: what a plain run measures; ``paper`` (one real iteration of configs/paper.yaml: hours on 2 CPU cores,
 #: minutes on a GPU) only with ``--only paper``
-DEFAULT_SECTIONS = ("env", "optimal", "trainer", "identify", "lab")
+DEFAULT_SECTIONS = ("env", "optimal", "trainer", "identify", "lab", "startup")
 
 
 def _load(name: str) -> Any:

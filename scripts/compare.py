@@ -52,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--timesteps", type=int, default=None, help="training budget of the SB3 methods (env steps)")
     p.add_argument("--overwrite", action="store_true", help="redo tasks even where a finished run directory exists")
     p.add_argument("--force", dest="overwrite", action="store_true", help=argparse.SUPPRESS)  # deprecated alias
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", "--no-progress", dest="quiet", action="store_true", help="no progress bar")
     return p
 
 

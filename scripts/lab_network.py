@@ -84,6 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--work", type=Path, default=_ROOT / "runs/lab_network",
                    help="the trained run and one loop folder per plant (kept: a rerun reuses them)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     args = p.parse_args(argv)
     torch.set_num_threads(1)
     work = args.work
@@ -93,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     if not (base / "metrics.json").is_file():
         with rundir.open_run(base, method="ilc", config=config):
-            write_run(algorithm.run(config, run_dir=base, progress=True), config, base, figures=False)
+            write_run(algorithm.run(config, run_dir=base, progress=not args.no_progress), config, base, figures=False)
     train_s = time.perf_counter() - t0
     rows, plants = [], {}
     for pct, seed in args.plants:
@@ -108,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
                                                                "noise_force_n": 1.0})
         done = folder / lab.LAB_DIR / "simulated.json"  # a plant already run: its plays are kept
         played = (json.loads(done.read_text())["plays"] if done.is_file()
-                  else lab.simulate(folder, plant, args.plays, progress=True))
+                  else lab.simulate(folder, plant, args.plays, progress=not args.no_progress))
         plants[name] = played
         rows += [dict(plant=name, **{k: v for k, v in r.items() if not isinstance(v, (list, dict))}) for r in played]
     args.out.mkdir(parents=True, exist_ok=True)

@@ -40,6 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--backend", choices=["local", "ray"], default="local")
     p.add_argument("--address", default=None, help="--backend ray: auto or ray://host:10001")
     p.add_argument("--overwrite", action="store_true", help="redo finished tasks")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--out", type=Path, default=Path("runs/robustness"))
     args = p.parse_args(argv)
 
@@ -58,10 +59,10 @@ def main(argv: list[str] | None = None) -> int:
             firsts = {}
             for t in tasks:
                 firsts.setdefault(str(robustness.base_dir(t)), t)
-            for t in tqdm(list(firsts.values()), desc="method runs"):
+            for t in tqdm(list(firsts.values()), desc="method runs", disable=args.no_progress):
                 robustness.method_run(t)
         results = comparison.execute(tasks, jobs=args.jobs, backend=args.backend, fn=robustness.sweep_task,
-                                     address=args.address)
+                                     address=args.address, progress=not args.no_progress)
         outcomes = []
         for r in results:
             if r.status == "failed":

@@ -225,7 +225,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=None, help="parallel workers (default: the cores)")
     p.add_argument("--backend", choices=comparison.BACKENDS, default="local", help="as in scripts/compare.py")
     p.add_argument("--address", default=None, help="--backend ray: the cluster to join")
-    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument("--quiet", "--no-progress", dest="quiet", action="store_true", help="no progress bars")
     return p
 
 

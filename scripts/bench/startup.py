@@ -1,0 +1,85 @@
+"""Benchmark of the small commands' start-up: ``--help``, ``lab status`` and ``export``, each the median of 5 processes.
+
+    .venv/bin/python scripts/bench/startup.py [--quick]
+
+or ``python scripts/benchmark.py --only startup``. Target (issue 19): each under 1.5 s on a quiet
+machine (load below 1; the load is recorded beside the times). A small run directory with a lab
+folder (the optimum of exp11 on a 5 s walk, ``lab init``) is made first, in a temporary folder.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+_ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(_ROOT))
+
+#: the target per command, s (median of :data:`RUNS` process starts)
+TARGET_S = 1.5
+RUNS = 5
+
+
+def _commands(run_dir: Path, out: Path) -> dict[str, list[str]]:
+    return {
+        "--help": ["-m", "ilc_trainer", "--help"],
+        "lab --help": ["-m", "ilc_trainer", "lab", "--help"],
+        "export --help": ["-m", "ilc_trainer", "export", "--help"],
+        "lab status": ["-m", "ilc_trainer", "lab", "status", str(run_dir)],
+        "export": ["-m", "ilc_trainer", "export", str(run_dir), "--out", str(out)],
+        "baselines.optimal --help": ["-m", "baselines.optimal", "--help"],
+    }
+
+
+def _time(args: list[str], runs: int) -> list[float]:
+    env = dict(os.environ, PYTHONPATH=str(_ROOT), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
+    times = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        proc = subprocess.run([sys.executable, *args], cwd=_ROOT, env=env, capture_output=True, text=True)
+        times.append(time.perf_counter() - t0)
+        if proc.returncode != 0:
+            raise RuntimeError(f"{' '.join(args)} failed ({proc.returncode}): {proc.stderr.strip()[-300:]}")
+    return times
+
+
+def run(quick: bool = False) -> dict[str, Any]:
+    """Median start-up of each small command over 5 process runs (3 with ``quick``), s."""
+    from baselines import optimal
+    from ilc_trainer import lab
+    from ilc_trainer.config import load_config
+    from ilc_trainer.outputs import write_run
+
+    runs = 3 if quick else RUNS
+    out: dict[str, Any] = {"runs": runs, "target_s": TARGET_S, "load_avg_before": round(os.getloadavg()[0], 2)}
+    with tempfile.TemporaryDirectory() as tmp:
+        base = Path(tmp) / "run"
+        cfg = load_config(_ROOT / "configs" / "exp11.yaml", ["output.rerun=off", "output.figures=false",
+                                                             "reference.duration_s=5"], {"output.dir": str(base)})
+        write_run(optimal.run(cfg), cfg, base, figures=False)
+        lab.init(base)
+        medians, samples = {}, {}
+        for name, args in _commands(base, Path(tmp) / "drive_export.csv").items():
+            samples[name] = [round(t, 3) for t in _time(args, runs)]
+            medians[name] = round(statistics.median(samples[name]), 3)
+    out.update(median_s=medians, samples_s=samples, load_avg_after=round(os.getloadavg()[0], 2))
+    out["targets_met"] = {f"startup: {name} <= {TARGET_S:g} s (median of {runs})": m <= TARGET_S
+                          for name, m in medians.items()}
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python scripts/bench/startup.py [--quick]``: print the JSON."""
+    from bench_cli import section_main
+
+    return section_main(run, __doc__, "3 process runs per command instead of 5", argv)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
