@@ -48,7 +48,7 @@ from __future__ import annotations
 import io
 import math
 import re
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -424,32 +424,16 @@ def _detect_delimiter(header: str, forced: str | None) -> str:
     return ","
 
 
-def _number_line_scan(text: str, start: int) -> Callable[[int], int | None]:
-    """Data row index -> file line, for the rows after the header at line ``start`` (comments and blanks skipped)."""
+def _number_line_scan(path: Path, header_line: int) -> Callable[[int], int | None]:
+    """Data row index -> file line (comments and blanks skipped); it re-reads the file, for messages only."""
 
     def line_of(i: int) -> int | None:
-        row = -1
-        for lineno, line in enumerate(text[_offset_of_line(text, start):].splitlines(), start=start + 1):
-            s = line.strip()
-            if not s or s.startswith("#"):
-                continue
-            row += 1
+        for row, (lineno, _) in enumerate(_data_lines(path, header_line)):
             if row == i:
                 return lineno
         return None
 
     return line_of
-
-
-def _offset_of_line(text: str, line: int) -> int:
-    """Character offset just after line ``line`` (1-based) of ``text``."""
-    pos = 0
-    for _ in range(line):
-        nl = text.find("\n", pos)
-        if nl < 0:
-            return len(text)
-        pos = nl + 1
-    return pos
 
 
 def _read_text(path: Path, spec: DaqSpec) -> DaqRecording:
@@ -460,15 +444,14 @@ def _read_text(path: Path, spec: DaqSpec) -> DaqRecording:
     if b"\x00" in raw[:4096]:
         raise DaqFileError(path, "a binary file, not delimited text: a TDMS file needs the suffix .tdms, a MATLAB "
                            "file .mat")
-    text = _decode(path, raw)
-    del raw
-    # the header: the first line that is neither blank nor a comment
-    pos, lineno, header = 0, 0, None
-    while pos < len(text):
-        nl = text.find("\n", pos)
-        end = len(text) if nl < 0 else nl
+    # Only the header is decoded: the rows are numbers, and numpy reads them from the bytes (a str of the
+    # whole file, or a list of its lines, would take several times its size).
+    pos, lineno, header = 3 if raw.startswith(b"\xef\xbb\xbf") else 0, 0, None
+    while pos < len(raw):
+        nl = raw.find(b"\n", pos)
+        end = len(raw) if nl < 0 else nl
         lineno += 1
-        line = text[pos:end].strip()
+        line = _decode(path, raw[pos:end]).strip()
         pos = end + 1
         if line and not line.startswith("#"):
             header = line
@@ -479,45 +462,53 @@ def _read_text(path: Path, spec: DaqSpec) -> DaqRecording:
     delim = _detect_delimiter(header, spec.delimiter)
     headers = [h.strip().strip('"').strip() for h in header.split(delim)]
     cols, ignored = map_columns(path, headers, spec, header_line)
-    body = text[pos:]
+    body = raw[pos:]
+    del raw
     # the decimal separator: ',' where the delimiter is not one and the first data rows hold commas
     decimal = spec.decimal
-    first_rows = [ln for ln in body[:20000].splitlines()[:50] if ln.strip() and not ln.lstrip().startswith("#")]
+    first_rows = [ln for ln in body[:20000].decode("latin-1").splitlines()[:50]
+                  if ln.strip() and not ln.lstrip().startswith("#")]
     if decimal is None:
         decimal = "," if delim != "," and any("," in ln for ln in first_rows) else "."
     if decimal == "," and any("." in c and "," in c for ln in first_rows for c in ln.split(delim)):
         raise DaqFileError(path, "cells hold both '.' and ',' (thousands separators?): expected plain numbers "
                            "with one decimal separator", header_line + 1)
-    line_of = _number_line_scan(text, header_line)
+    line_of = _number_line_scan(path, header_line)
     if not cols:
         raise DaqFileError(path, f"header {header!r}: no column read as one of {', '.join(QUANTITIES)} "
                            f"({_DELIM_NAMES.get(delim, delim)}-separated); name them, e.g. 'Time [s]{delim}Acc [g]', "
                            "or map them with daq.columns", header_line)
     if decimal == ",":
-        body = body.replace(",", ".")
+        body = body.replace(b",", b".")
     usecols = [c.index for c in cols]
     try:
-        data = np.loadtxt(io.StringIO(body), delimiter=delim, usecols=usecols, comments="#", ndmin=2, dtype=float)
+        data = np.loadtxt(io.BytesIO(body), delimiter=delim, usecols=usecols, comments="#", ndmin=2, dtype=float,
+                          encoding="latin-1")
     except ValueError:
         data = None
-    if data is None or data.shape[0] == 0:
-        _explain_rows(path, text, header_line, delim, decimal, headers, cols)
-        raise DaqFileError(path, "no data rows after the header", header_line)
     del body
-    rate_prop = None
+    if data is None or data.shape[0] == 0:
+        _explain_rows(path, header_line, delim, decimal, headers, cols)
+        raise DaqFileError(path, "no data rows after the header", header_line)
     desc = {"format": "tsv" if delim == "\t" else "csv", "delimiter": delim, "decimal": decimal,
             "header_line": header_line}
     return _assemble(path, {c.canonical: data[:, k] for k, c in enumerate(cols)}, cols, ignored, desc, line_of,
-                     rate_prop)
+                     None)
 
 
-def _explain_rows(path: Path, text: str, header_line: int, delim: str, decimal: str, headers: list[str],
+def _data_lines(path: Path, header_line: int) -> Iterator[tuple[int, str]]:
+    """``(line number, text)`` of the rows after the header (comments and blanks skipped); error paths only."""
+    with open(path, encoding="latin-1") as fh:
+        for lineno, line in enumerate(fh, start=1):
+            s = line.strip()
+            if lineno > header_line and s and not s.startswith("#"):
+                yield lineno, s
+
+
+def _explain_rows(path: Path, header_line: int, delim: str, decimal: str, headers: list[str],
                   cols: list[_Column]) -> None:
     """Find the first row numpy could not read and raise naming its line (error path only)."""
-    for lineno, line in enumerate(text[_offset_of_line(text, header_line):].splitlines(), start=header_line + 1):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
+    for lineno, s in _data_lines(path, header_line):
         cells = s.split(delim)
         if len(cells) < max(c.index for c in cols) + 1:
             raise DaqFileError(path, f"truncated row: {len(cells)} of {len(headers)} "

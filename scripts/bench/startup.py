@@ -4,7 +4,7 @@
 
 or ``python scripts/benchmark.py --only startup``. Target (issue 19): each under 1.5 s on a quiet
 machine (load below 1; the load is recorded beside the times). A small run directory with a lab
-folder (the optimum of exp11 on a 5 s walk, ``lab init``) is made first, in a temporary folder.
+folder (the optimum of exp13 on 5 s, ``lab init``) is made first, in a temporary folder.
 """
 
 from __future__ import annotations
@@ -60,7 +60,7 @@ def run(quick: bool = False) -> dict[str, Any]:
     out: dict[str, Any] = {"runs": runs, "target_s": TARGET_S, "load_avg_before": round(os.getloadavg()[0], 2)}
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(tmp) / "run"
-        cfg = load_config(_ROOT / "configs" / "exp11.yaml", ["output.rerun=off", "output.figures=false",
+        cfg = load_config(_ROOT / "configs" / "exp13.yaml", ["output.rerun=off", "output.figures=false",
                                                              "reference.duration_s=5"], {"output.dir": str(base)})
         write_run(optimal.run(cfg), cfg, base, figures=False)
         lab.init(base)
