@@ -7,7 +7,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml constraints.txt
 	test -x $(VENV)/bin/python || $(PYTHON) -m venv $(VENV)
 	$(VENV)/bin/python -m pip install --quiet --upgrade pip
-	$(VENV)/bin/python -m pip install --quiet -c constraints.txt -e '.[dev,video]'
+	$(VENV)/bin/python -m pip install --quiet -c constraints.txt -e '.[dev,video,daq]'
 	touch $(STAMP)
 
 .PHONY: venv demo test benchmark
