@@ -522,7 +522,7 @@ def _explain_rows(path: Path, header_line: int, delim: str, decimal: str, header
                 what = "an empty cell" if not cell else repr(cell)
                 hint = ""
                 if decimal == "." and "," in cell:
-                    hint = f" (a decimal comma? set daq.decimal: ',' or use ';' as the delimiter)"
+                    hint = " (a decimal comma? set daq.decimal: ',' or use ';' as the delimiter)"
                 raise DaqFileError(path, f"column {c.header!r}: {what} is not a finite number{hint}", lineno) from None
 
 
@@ -557,7 +557,11 @@ def _read_tdms(path: Path, spec: DaqSpec) -> DaqRecording:
 
 
 def _read_mat(path: Path, spec: DaqSpec) -> DaqRecording:
-    head = path.read_bytes()[:128] if path.is_file() else b""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(128)
+    except OSError as exc:
+        raise DaqFileError(path, f"cannot read the file ({exc.strerror or exc})") from None
     variables: dict[str, np.ndarray] = {}
     if b"MATLAB 7.3" in head or head.startswith(b"\x89HDF"):
         try:
