@@ -258,8 +258,10 @@ def load(path: str | Path, *, progress: bool = False, daq_spec: Any = None) -> R
 
     Args:
         path: the file.
-        progress: show a tqdm bar on stderr while parsing a long file (at least
-            :data:`PROGRESS_MIN_ROWS` rows; only when stderr is a terminal, see :mod:`shaker_env.progress`).
+        progress: show a tqdm bar on stderr while parsing a long Loadsol export (at least
+            :data:`PROGRESS_MIN_ROWS` rows; only when stderr is a terminal, see :mod:`shaker_env.progress`);
+            a DAQ file is read by numpy in about a second per 40 MB and shows none.
+        daq_spec: the ``daq:`` block (column names, units, sensitivities) for a DAQ file.
 
     Raises:
         ReferenceFileError: the file is unreadable, empty, of an unknown layout, or malformed.
@@ -269,7 +271,7 @@ def load(path: str | Path, *, progress: bool = False, daq_spec: Any = None) -> R
         head = _read_head(path)
         if _is_loadsol(head):
             return _parse_loadsol(path, _read_lines(path), progress)
-    return _parse_csv(path, [], progress, daq_spec)
+    return _parse_csv(path, daq_spec)
 
 
 def load_loadsol(path: str | Path, *, progress: bool = False) -> Recording:
@@ -318,7 +320,7 @@ def load_csv(path: str | Path, *, progress: bool = False, daq_spec: Any = None) 
         ReferenceFileError: naming the file and line (empty file, missing or ambiguous columns,
             truncated row, non-numeric cell, non-monotonic time).
     """
-    return _parse_csv(path, [], progress, daq_spec)
+    return _parse_csv(path, daq_spec)
 
 
 def _read_head(path: str | Path, n_lines: int = 4) -> list[str]:
@@ -586,8 +588,7 @@ def _parse_loadsol(path: str | Path, lines: list[str], progress: bool = False) -
     return Recording(t_s, feet["left"], feet["right"], fs_hz, sum(dropouts.values()), meta)
 
 
-def _parse_csv(path: str | Path, lines: list[str], progress: bool = False,
-               daq_spec: Any = None) -> Recording:
+def _parse_csv(path: str | Path, daq_spec: Any = None) -> Recording:
     """A delimited file through :func:`shaker_env.daq.read` (any dialect, units in the header), as a Recording."""
     from shaker_env import daq
 
