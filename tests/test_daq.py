@@ -357,11 +357,38 @@ def test_a_reference_file_in_a_lab_dialect(tmp_path):
 def test_lab_next_prints_the_reading_in_one_line(run_dir, tmp_path, capsys):
     from ilc_trainer.cli import main
 
-    drive, cols, _ = _play(run_dir)
-    path = _text(tmp_path / "de.csv", ["Time [s]", "Voltage [V]", "Acc [g]", "Disp [mm]"],
+    drive, cols, meas = _play(run_dir)
+    path = _text(tmp_path / "de.csv", ["Time [s]", "Voltage [V]", "Acc", "Disp [mm]"],
                  [cols["t_s"], cols["voltage_v"], cols["acceleration_m_s2"] / G, cols["displacement_m"] * 1e3],
                  ";", ",")
-    assert main(["lab", "next", str(run_dir), "--measured", str(path)]) == 0
+    assert main(["lab", "next", str(run_dir), "--measured", str(path), "--set", "daq.units.acceleration_m_s2=g"]) == 0
     out = capsys.readouterr().out.splitlines()
     line = next(ln for ln in out if ln.startswith("read "))
-    assert "semicolon-separated" in line and "aligned by loopback" in line and "[g]" in line
+    assert "semicolon-separated" in line and "aligned by loopback" in line and "<- 'Acc' [g]" in line
+    saved = json.loads((run_dir / "lab" / "play01" / "measured.json").read_text())
+    run = lab.open_run(run_dir)
+    exact = lab.score_play(run, saved["level"], meas.force_n, meas.displacement_m, drive.size)
+    assert saved["rmse_n"] == pytest.approx(exact["rmse_n"], rel=1e-9)
+    assert saved["reading"]["columns"]["acceleration_m_s2"]["unit"] == "g"
+
+
+def test_identify_reads_a_lab_dialect_with_a_daq_block(tmp_path, capsys):
+    from shaker_env.identify import main
+
+    test = simulate_test(ShakerParams(), duration_s=60.0, noise=0.01, seed=5)
+    ours = tmp_path / "test.csv"
+    atomic_write_csv(ours, test, fmt="%.17g")  # every digit, like the dialect below
+    raw = _text(tmp_path / "raw.txt", ["Zeit [ms]", "Ausgang [V]", "Kanal 1 [mV]"],
+                [test["t_s"] * 1e3, test["voltage_v"], 100.0 * test["acceleration_m_s2"] / G], "\t", ",")
+    block = tmp_path / "daq.yaml"
+    block.write_text(yaml.safe_dump({"daq": {"columns": {"voltage_v": "Ausgang", "acceleration_m_s2": "Kanal 1"},
+                                             "sensitivity": {"acceleration_m_s2": "100 mV/g"}}}))
+    assert main(["--input", str(raw), "--daq", str(block), "--out", str(tmp_path / "a.yaml"), "--segment", "16384"]) == 0
+    assert "read raw.txt: tsv tab-separated, decimal ','" in capsys.readouterr().out
+    assert main(["--input", str(ours), "--out", str(tmp_path / "b.yaml"), "--segment", "16384"]) == 0
+    a, b = ShakerParams.from_yaml(tmp_path / "a.yaml"), ShakerParams.from_yaml(tmp_path / "b.yaml")
+    for k in ("k_a_n_per_v", "omega_a_rad_s", "xi_a", "epsilon_rad_s", "latency_s"):
+        assert getattr(a, k) == pytest.approx(getattr(b, k), rel=1e-6, abs=1e-9), k
+    assert main(["--input", str(raw), "--out", str(tmp_path / "c.yaml")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "raw.txt" in err[0] and "missing column(s) voltage_v" in err[0]
