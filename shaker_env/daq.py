@@ -436,7 +436,30 @@ def _number_line_scan(path: Path, header_line: int) -> Callable[[int], int | Non
     return line_of
 
 
-def _read_text(path: Path, spec: DaqSpec) -> DaqRecording:
+class _CountingReader(io.BytesIO):
+    """The rows as a file numpy reads in chunks, advancing a progress bar by the lines it has read."""
+
+    def __init__(self, data: bytes, progress_bar: Any) -> None:
+        super().__init__(data)
+        self._bar = progress_bar
+
+    def read(self, size: int | None = -1) -> bytes:
+        chunk = super().read(size)
+        self._bar.update(chunk.count(b"\n"))
+        return chunk
+
+    def readline(self, size: int | None = -1) -> bytes:
+        line = super().readline(size)
+        self._bar.update(line.count(b"\n"))
+        return line
+
+    def __next__(self) -> bytes:
+        line = super().__next__()
+        self._bar.update(line.count(b"\n"))
+        return line
+
+
+def _read_text(path: Path, spec: DaqSpec, progress: bool = False, progress_min_rows: int = 100_000) -> DaqRecording:
     try:
         raw = path.read_bytes()
     except OSError as exc:
@@ -481,11 +504,15 @@ def _read_text(path: Path, spec: DaqSpec) -> DaqRecording:
     if decimal == ",":
         body = body.replace(b",", b".")
     usecols = [c.index for c in cols]
-    try:
-        data = np.loadtxt(io.BytesIO(body), delimiter=delim, usecols=usecols, comments="#", ndmin=2, dtype=float,
-                          encoding="latin-1")
-    except ValueError:
-        data = None
+    n_lines = body.count(b"\n") + (0 if body.endswith(b"\n") else 1)
+    from shaker_env.progress import bar
+
+    with bar(n_lines, f"reading {path.name}", unit="line", enabled=progress and n_lines >= progress_min_rows) as b:
+        try:
+            data = np.loadtxt(_CountingReader(body, b), delimiter=delim, usecols=usecols, comments="#", ndmin=2,
+                              dtype=float, encoding="latin-1")
+        except ValueError:
+            data = None
     del body
     if data is None or data.shape[0] == 0:
         _explain_rows(path, header_line, delim, decimal, headers, cols)
@@ -656,12 +683,15 @@ def _assemble(path: Path, data: dict[str, np.ndarray], cols: list[_Column], igno
     return DaqRecording(out, fs, desc, line_of)
 
 
-def read(path: str | Path, spec: DaqSpec | Mapping[str, Any] | None = None) -> DaqRecording:
+def read(path: str | Path, spec: DaqSpec | Mapping[str, Any] | None = None, *, progress: bool = False,
+         progress_min_rows: int = 100_000) -> DaqRecording:
     """Read a DAQ file (CSV/TSV, ``.tdms``, ``.mat``) into SI arrays by canonical name (see the module docstring).
 
     Args:
         path: the file; the suffix picks TDMS or MATLAB, anything else is delimited text.
         spec: the lab's ``daq:`` block (columns, units, sensitivities; :class:`DaqSpec` or a mapping).
+        progress: a bar on stderr (a terminal only) while numpy reads a text file of at least
+            ``progress_min_rows`` lines.
 
     Raises:
         DaqFileError: one line naming the file (and line or column) and what was expected.
@@ -681,4 +711,4 @@ def read(path: str | Path, spec: DaqSpec | Mapping[str, Any] | None = None) -> D
         return _read_tdms(path, spec)
     if suffix in MAT_SUFFIXES:
         return _read_mat(path, spec)
-    return _read_text(path, spec)
+    return _read_text(path, spec, progress, progress_min_rows)

@@ -259,8 +259,7 @@ def load(path: str | Path, *, progress: bool = False, daq_spec: Any = None) -> R
     Args:
         path: the file.
         progress: show a tqdm bar on stderr while parsing a long Loadsol export (at least
-            :data:`PROGRESS_MIN_ROWS` rows; only when stderr is a terminal, see :mod:`shaker_env.progress`);
-            a DAQ file is read by numpy in about a second per 40 MB and shows none.
+            :data:`PROGRESS_MIN_ROWS` rows; only when stderr is a terminal, see :mod:`shaker_env.progress`).
         daq_spec: the ``daq:`` block (column names, units, sensitivities) for a DAQ file.
 
     Raises:
@@ -271,7 +270,7 @@ def load(path: str | Path, *, progress: bool = False, daq_spec: Any = None) -> R
         head = _read_head(path)
         if _is_loadsol(head):
             return _parse_loadsol(path, _read_lines(path), progress)
-    return _parse_csv(path, daq_spec)
+    return _parse_csv(path, daq_spec, progress)
 
 
 def load_loadsol(path: str | Path, *, progress: bool = False) -> Recording:
@@ -320,7 +319,7 @@ def load_csv(path: str | Path, *, progress: bool = False, daq_spec: Any = None) 
         ReferenceFileError: naming the file and line (empty file, missing or ambiguous columns,
             truncated row, non-numeric cell, non-monotonic time).
     """
-    return _parse_csv(path, daq_spec)
+    return _parse_csv(path, daq_spec, progress)
 
 
 def _read_head(path: str | Path, n_lines: int = 4) -> list[str]:
@@ -588,12 +587,12 @@ def _parse_loadsol(path: str | Path, lines: list[str], progress: bool = False) -
     return Recording(t_s, feet["left"], feet["right"], fs_hz, sum(dropouts.values()), meta)
 
 
-def _parse_csv(path: str | Path, daq_spec: Any = None) -> Recording:
+def _parse_csv(path: str | Path, daq_spec: Any = None, progress: bool = False) -> Recording:
     """A delimited file through :func:`shaker_env.daq.read` (any dialect, units in the header), as a Recording."""
     from shaker_env import daq
 
     try:
-        rec = daq.read(path, daq_spec)
+        rec = daq.read(path, daq_spec, progress=progress, progress_min_rows=PROGRESS_MIN_ROWS)
     except daq.DaqFileError as exc:
         if "no column read as" in exc.detail:
             raise ReferenceFileError(path, f"unknown layout: expected {_LAYOUTS}", line=exc.line or 1) from None
