@@ -10,8 +10,9 @@ what the DAQ recorded, and corrects the drive with the model only as the learnin
 
 One ``lab next``, top to bottom (:func:`next_play`):
 
-1. read the DAQ file of the last play (``t_s`` plus ``acceleration_m_s2`` or ``force_n``, optionally
-   ``displacement_m``) and place it on the drive's time grid by its time column (resampled);
+1. read the DAQ file of the last play (:mod:`shaker_env.daq`: any dialect, units and the ``daq:`` block;
+   time plus acceleration or force, optionally displacement and the drive's loopback) and place it on the
+   drive's time grid (``lab.align``, :mod:`ilc_trainer.lab_align`; resampled);
 2. check it: long enough, finite, not clipped, correlated with the prediction, no lag beyond the bound;
 3. score the play against the reference at its level (RMSE, r, e, c, OPR, peak displacement, lag);
 4. refit the model (parameters and latency) from all plays and keep whichever predicts them better;
