@@ -233,6 +233,7 @@ def read_measured(path: Path, fs_hz: float, n_drive: int, n_total: int, moving_m
         raise LabError(f"{path}: cannot be read ({exc.strerror or exc})") from None
     try:
         rec = daq.read(path, daq_spec)
+        daq.check_rate(rec)
     except daq.DaqFileError as exc:
         raise LabError(str(exc)) from None
     force_col = "force_n" if "force_n" in rec else "acceleration_m_s2" if "acceleration_m_s2" in rec else None

@@ -208,6 +208,7 @@ def read_test(path: str | Path, moving_mass_kg: float = ShakerParams.moving_mass
         raise IdentificationError(f"moving_mass_kg: expected a positive mass, got {moving_mass_kg!r}")
     try:
         rec = daq.read(path, daq_spec)
+        daq.check_rate(rec)
     except daq.DaqFileError as exc:
         raise IdentificationError(str(exc)) from None
     found = [c["column"] for c in rec.description["columns"].values()] + list(rec.description["ignored"])

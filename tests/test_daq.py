@@ -307,6 +307,14 @@ def test_bad_files_give_one_clear_line(tmp_path, text, spec, words):
     assert msg.startswith(str(path)) and words in msg and "\n" not in msg, msg
 
 
+def test_a_time_column_in_ms_without_its_unit_is_named(run_dir, tmp_path):
+    drive, cols, meas = _play(run_dir)
+    path = tmp_path / "ms.csv"
+    atomic_write_csv(path, dict(cols, t_s=cols["t_s"] * 1e3))
+    with pytest.raises(lab.LabError, match=r"ms\.csv: .* 1 Hz: .*looks like milliseconds \(1000 Hz if it is\)"):
+        lab.next_play(run_dir, path)
+
+
 def test_a_missing_optional_reader_names_the_extra(tmp_path, monkeypatch):
     import builtins
 
