@@ -698,17 +698,20 @@ def status_rows(run: LabRun) -> list[dict[str, Any]]:
     return rows
 
 
-def write_status(run: LabRun) -> dict[str, Any]:
-    """``lab/status.json``, ``lab/report.md``, ``lab/rmse_per_play.png`` and ``lab/lab.rrd`` from the play folders."""
+def write_status(run: LabRun, artefacts: bool = True) -> dict[str, Any]:
+    """``lab/status.json``, ``lab/report.md``, ``lab/rmse_per_play.png`` and ``lab/lab.rrd`` from the play folders.
+
+    ``artefacts=False`` leaves the figure and the recording as they are (``lab status`` where they are up to date).
+    """
     rows = status_rows(run)
     doc = {"run_dir": str(run.run_dir.resolve()), "experiment": run.config.name, "fs_hz": run.fs_hz,
            "v_max_v": run.v_max_v, "stroke_limit_m": run.stroke_limit_m(), "plays": rows,
            "settings": run.settings.model_dump()}
     atomic_write_json(run.lab_dir / STATUS_NAME, doc)
     atomic_write_text(run.lab_dir / "report.md", report_markdown(run, rows))
-    if run.config.output.figures and any(r["rmse_n"] is not None for r in rows):
+    if artefacts and run.config.output.figures and any(r["rmse_n"] is not None for r in rows):
         _plot_rmse(run, rows)
-    if run.config.output.rerun != "off":
+    if artefacts and run.config.output.rerun != "off":
         _log_rerun(run, rows)
     return doc
 
@@ -795,7 +798,22 @@ def status(run_dir: str | Path) -> dict[str, Any]:
     run = open_run(run_dir)
     if not run.lab_dir.is_dir():
         raise LabError(f"{run.run_dir}: no lab folder yet; start with `lab init {run.run_dir}`")
-    return write_status(run)
+    return write_status(run, artefacts=_artefacts_stale(run))
+
+
+def _artefacts_stale(run: LabRun) -> bool:
+    """Whether ``rmse_per_play.png`` or ``lab.rrd`` is missing or older than a play's files.
+
+    Drawing the figure and writing the recording import matplotlib and rerun (seconds): ``lab status``
+    redoes them only where a step did not (an interrupted one, a play edited by hand).
+    """
+    wanted = []
+    if run.config.output.figures and any(run.lab_dir.glob("play*/measured.json")):
+        wanted.append(run.lab_dir / "rmse_per_play.png")
+    if run.config.output.rerun != "off":
+        wanted.append(run.lab_dir / "lab.rrd")
+    newest = max((p.stat().st_mtime for p in run.lab_dir.glob("play*/*.json")), default=0.0)
+    return any(not w.is_file() or w.stat().st_mtime < newest for w in wanted)
 
 
 

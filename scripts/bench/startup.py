@@ -4,7 +4,8 @@
 
 or ``python scripts/benchmark.py --only startup``. Target (issue 19): each under 1.5 s on a quiet
 machine (load below 1; the load is recorded beside the times). A small run directory with a lab
-folder (the optimum of exp13 on 5 s, ``lab init``) is made first, in a temporary folder.
+folder (the optimum of exp13 on 5 s, ``lab init`` and one simulated play, default outputs) is made first,
+in a temporary folder.
 """
 
 from __future__ import annotations
@@ -60,10 +61,11 @@ def run(quick: bool = False) -> dict[str, Any]:
     out: dict[str, Any] = {"runs": runs, "target_s": TARGET_S, "load_avg_before": round(os.getloadavg()[0], 2)}
     with tempfile.TemporaryDirectory() as tmp:
         base = Path(tmp) / "run"
-        cfg = load_config(_ROOT / "configs" / "exp13.yaml", ["output.rerun=off", "output.figures=false",
-                                                             "reference.duration_s=5"], {"output.dir": str(base)})
+        # the default outputs (figures, lab.rrd): what a lab's run directory holds
+        cfg = load_config(_ROOT / "configs" / "exp13.yaml", ["reference.duration_s=5"], {"output.dir": str(base)})
         write_run(optimal.run(cfg), cfg, base, figures=False)
         lab.init(base)
+        lab.simulate(base, cfg.build_plant({"mismatch_pct": 5, "seed": 0}), 1, progress=False, judge=False)
         medians, samples = {}, {}
         for name, args in _commands(base, Path(tmp) / "drive_export.csv").items():
             samples[name] = [round(t, 3) for t in _time(args, runs)]
