@@ -400,3 +400,27 @@ def test_identify_reads_a_lab_dialect_with_a_daq_block(tmp_path, capsys):
     assert main(["--input", str(raw), "--out", str(tmp_path / "c.yaml")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "raw.txt" in err[0] and "missing column(s) voltage_v" in err[0]
+
+
+def test_lab_status_redraws_the_figure_and_recording_only_when_stale(run_dir, monkeypatch):
+    import os
+
+    drawn = []
+    monkeypatch.setattr(lab, "_plot_rmse", lambda run, rows: drawn.append("png"))
+    monkeypatch.setattr(lab, "_log_rerun", lambda run, rows: drawn.append("rrd"))
+    cfg = run_dir / "config.yaml"
+    data = yaml.safe_load(cfg.read_text())
+    data["output"].update(figures=True, rerun="save")
+    cfg.write_text(yaml.safe_dump(data))
+    (run_dir / "lab" / "play01" / "measured.json").write_text("{}")  # a measured play: the figure is due
+    lab.status(run_dir)
+    assert drawn == ["rrd"]  # no row has an RMSE yet, so no figure; the recording was missing
+    for name in ("rmse_per_play.png", "lab.rrd"):
+        (run_dir / "lab" / name).write_bytes(b"x")
+    drawn.clear()
+    lab.status(run_dir)
+    assert drawn == []  # up to date: nothing imported, nothing redrawn
+    later = os.path.getmtime(run_dir / "lab" / "lab.rrd") + 10
+    os.utime(run_dir / "lab" / "play01" / "play.json", (later, later))
+    lab.status(run_dir)
+    assert drawn == ["rrd"]
