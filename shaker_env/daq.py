@@ -348,6 +348,7 @@ def map_columns(path: str | Path, headers: Sequence[str], spec: DaqSpec, line: i
             raise DaqFileError(path, f"column {headers[i]!r} ({canonical}): {unit!r} is a {unit_quantity} unit; "
                                f"expected a {quantity} unit such as {SI_UNITS[canonical]}", line)
         out.append(_Column(canonical, i, headers[i], str(unit), float(factor), sens_text, assumed))
+    out.sort(key=lambda c: c.index)  # described in the file's order
     ignored = [headers[i] for i in range(len(headers)) if i not in {c.index for c in out}]
     return out, ignored
 
