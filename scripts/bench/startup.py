@@ -3,7 +3,8 @@
     .venv/bin/python scripts/bench/startup.py [--quick]
 
 or ``python scripts/benchmark.py --only startup``. Target (issue 19): each under 1.5 s on a quiet
-machine (load below 1; the load is recorded beside the times). A small run directory with a lab
+machine (load below 1; the load is recorded beside the times, and each command's CPU time, which is
+what its wall time is on a quiet machine). A small run directory with a lab
 folder (the optimum of exp13 on 5 s, ``lab init`` and one simulated play, default outputs) is made first,
 in a temporary folder.
 """
@@ -11,6 +12,7 @@ in a temporary folder.
 from __future__ import annotations
 
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -38,16 +40,20 @@ def _commands(run_dir: Path, out: Path) -> dict[str, list[str]]:
     }
 
 
-def _time(args: list[str], runs: int) -> list[float]:
+def _time(args: list[str], runs: int) -> tuple[list[float], list[float]]:
+    """Wall and CPU (user + system) seconds of each of ``runs`` processes (the CPU time: what a quiet machine's wall is)."""
     env = dict(os.environ, PYTHONPATH=str(_ROOT), OPENBLAS_NUM_THREADS="1", OMP_NUM_THREADS="1")
-    times = []
+    walls, cpus = [], []
     for _ in range(runs):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
         proc = subprocess.run([sys.executable, *args], cwd=_ROOT, env=env, capture_output=True, text=True)
-        times.append(time.perf_counter() - t0)
+        walls.append(time.perf_counter() - t0)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpus.append((after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime))
         if proc.returncode != 0:
             raise RuntimeError(f"{' '.join(args)} failed ({proc.returncode}): {proc.stderr.strip()[-300:]}")
-    return times
+    return walls, cpus
 
 
 def run(quick: bool = False) -> dict[str, Any]:
@@ -66,11 +72,13 @@ def run(quick: bool = False) -> dict[str, Any]:
         write_run(optimal.run(cfg), cfg, base, figures=False)
         lab.init(base)
         lab.simulate(base, cfg.build_plant({"mismatch_pct": 5, "seed": 0}), 1, progress=False, judge=False)
-        medians, samples = {}, {}
+        medians, samples, cpu = {}, {}, {}
         for name, args in _commands(base, Path(tmp) / "drive_export.csv").items():
-            samples[name] = [round(t, 3) for t in _time(args, runs)]
-            medians[name] = round(statistics.median(samples[name]), 3)
-    out.update(median_s=medians, samples_s=samples, load_avg_after=round(os.getloadavg()[0], 2))
+            walls, cpus = _time(args, runs)
+            samples[name] = [round(t, 3) for t in walls]
+            medians[name] = round(statistics.median(walls), 3)
+            cpu[name] = round(statistics.median(cpus), 3)
+    out.update(median_s=medians, median_cpu_s=cpu, samples_s=samples, load_avg_after=round(os.getloadavg()[0], 2))
     out["targets_met"] = {f"startup: {name} <= {TARGET_S:g} s (median of {runs})": m <= TARGET_S
                           for name, m in medians.items()}
     return out
