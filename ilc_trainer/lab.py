@@ -10,9 +10,10 @@ what the DAQ recorded, and corrects the drive with the model only as the learnin
 
 One ``lab next``, top to bottom (:func:`next_play`):
 
-1. read the DAQ file of the last play (``t_s`` plus ``acceleration_m_s2`` or ``force_n``, optionally
-   ``displacement_m``) and place it on the drive's time grid by its time column (resampled);
-2. check it (:mod:`ilc_trainer.lab_checks`, each refusal one line): the time column and rate, live and
+1. read the DAQ file of the last play (:mod:`shaker_env.daq`: any dialect, units and the ``daq:`` block;
+   time plus acceleration or force, optionally displacement and the drive's loopback) and place it on the
+   drive's time grid (``lab.align``, :mod:`ilc_trainer.lab_align`; resampled);
+2. check it (:mod:`ilc_trainer.lab_checks`, each refusal one line): the rate, live and
    unclipped channels, correlated with the prediction (not inverted), no lag beyond the bound, no units
    factor, the recording of this play and not an earlier one's, no abort rule hit;
 3. score the play against the reference at its level (RMSE, r, e, c, OPR, peak displacement, lag);
@@ -38,15 +39,13 @@ no-op, so a crash between two steps loses nothing.
 
 from __future__ import annotations
 
-import csv
 import hashlib
-import io
 import json
 import math
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -247,13 +246,15 @@ class MeasuredPlay:
     """A DAQ file placed on the drive's time grid.
 
     Attributes:
-        force_n: measured force on the grid ``k / fs`` (drive and the run-out the file covers), N.
+        force_n: measured force on the model's grid ``k / fs`` (drive and the run-out the file covers), N.
         displacement_m: measured displacement on the same grid, m (``None``: no sensor).
         covered: samples of the grid the file covers (at least the drive).
         file_fs_hz: the file's own sampling rate, Hz.
         resampled: whether the file was resampled onto the grid.
         sha256: the file's content hash.
         raw: the file's bytes (copied into the play folder).
+        reading: how the file was read and aligned (:mod:`shaker_env.daq`'s description plus ``align``
+            and ``summary``, the one line ``lab next`` prints): JSON-ready, for ``measured.json``.
         t_s: the file's own time column, s.
         channels: the file's own samples (before resampling), SI, by canonical name (``force_n`` is the
             force used, from ``acceleration_m_s2`` where the file has no force).
@@ -270,95 +271,89 @@ class MeasuredPlay:
     t_s: np.ndarray
     channels: dict[str, np.ndarray]
     notes: list[str]
+    reading: dict[str, Any] = field(default_factory=dict)
 
 
-def _rows_one_by_one(path: Path, lines: list[tuple[int, str]], names: list[str], wanted: tuple[int, ...]) -> np.ndarray:
-    """The data rows parsed one at a time (CSV quoting allowed); :class:`LabError` names the first bad line."""
-    rows = []
-    for lineno, ln in lines[1:]:
-        cells = next(csv.reader([ln]))
-        if len(cells) < len(names):
-            raise LabError(f"{path}: line {lineno}: {len(cells)} values, expected {len(names)}")
-        try:
-            vals = [float(cells[c]) for c in wanted]
-        except ValueError:
-            raise LabError(f"{path}: line {lineno}: not a number in {ln.strip()[:60]!r}") from None
-        if not all(math.isfinite(v) for v in vals):
-            raise LabError(f"{path}: line {lineno}: NaN or infinite value")
-        rows.append(vals)
-    return np.asarray(rows, dtype=float).reshape(len(rows), len(wanted))
+def read_measured(path: Path, fs_hz: float, n_drive: int, n_total: int, moving_mass_kg: float, *,
+                  drive_v: np.ndarray | None = None, predicted_n: np.ndarray | None = None,
+                  daq_spec: Any = None, align: str | None = "time", max_pretrigger_s: float = 2.0,
+                  max_lag_s: float = 0.05) -> MeasuredPlay:
+    """Read a DAQ file (:func:`shaker_env.daq.read`) and place it on the model's grid ``k / fs_hz``, ``k < n_total``.
 
-
-def read_measured(path: Path, fs_hz: float, n_drive: int, n_total: int, moving_mass_kg: float) -> MeasuredPlay:
-    """Read a DAQ file and place it on the grid ``k / fs_hz``, ``k = 0 .. n_total - 1`` by its time column.
-
+    The drive's start on the file's clock comes from ``align`` (:func:`ilc_trainer.lab_align.drive_start_s`;
+    ``None``: ``loopback`` where the file has ``voltage_v``, else ``prediction``); the model's sample ``k`` is
+    then the file's row at ``start + (k + 1) / fs_hz`` (the DAQ's one-sample convention, as in ``identify``).
     The file may start before and end after the drive and have another rate (linear interpolation).
     Raises :class:`LabError` naming the file (and the line) for anything that cannot be the response.
     """
+    from ilc_trainer.lab_align import AlignmentError, drive_start_s
+    from shaker_env import daq
+
     try:
         raw = path.read_bytes()
     except OSError as exc:
         raise LabError(f"{path}: cannot be read ({exc.strerror or exc})") from None
     try:
-        text = raw.decode("utf-8-sig")
-    except UnicodeDecodeError:
-        raise LabError(f"{path}: not a text (UTF-8) CSV file") from None
-    lines = [(i + 1, ln) for i, ln in enumerate(text.splitlines()) if ln.strip() and not ln.lstrip().startswith("#")]
-    if not lines:
-        raise LabError(f"{path}: empty file (expected a header t_s,acceleration_m_s2 or t_s,force_n)")
-    header_line, header = lines[0]
-    names = [c.strip().lower() for c in next(csv.reader([header]))]
-    if "t_s" not in names or not ({"acceleration_m_s2", "force_n"} & set(names)):
-        raise LabError(f"{path}: line {header_line}: expected columns t_s and acceleration_m_s2 or force_n "
-                       f"(optionally displacement_m), got {', '.join(names)}")
-    col_t = names.index("t_s")
-    col_f = names.index("force_n") if "force_n" in names else names.index("acceleration_m_s2")
-    col_x = names.index("displacement_m") if "displacement_m" in names else None
-    col_a = names.index("acceleration_m_s2") if "force_n" in names and "acceleration_m_s2" in names else None
-    wanted = (col_t, col_f) + ((col_x,) if col_x is not None else ()) + ((col_a,) if col_a is not None else ())
-    try:  # the fast path; a file it cannot read is read row by row, for the message naming the line
-        data = np.loadtxt(io.StringIO("\n".join(ln for _, ln in lines[1:])), delimiter=",", usecols=wanted,
-                          ndmin=2, dtype=float)
-        if data.shape[0] != len(lines) - 1 or not np.all(np.isfinite(data)):
-            raise ValueError("ragged or not finite")
-    except ValueError:
-        data = _rows_one_by_one(path, lines, names, wanted)
-    if data.shape[0] < 16:
-        raise LabError(f"{path}: only {data.shape[0]} samples: too short to be the response to a {n_drive}-sample "
-                       "drive")
-    t = data[:, 0]
-    dt = np.diff(t)
-    if np.any(dt <= 0):
-        bad = int(np.argmax(dt <= 0)) + 1
-        raise LabError(f"{path}: line {lines[1 + bad][0]}: time does not increase")
-    # the rate from the row count over the span: rounded time stamps bias a median step
-    file_fs = (t.size - 1) / float(t[-1] - t[0])
-    force = data[:, 1] * (moving_mass_kg if names[col_f] == "acceleration_m_s2" else 1.0)
-    disp = data[:, 2] if col_x is not None else None
+        rec = daq.read(path, daq_spec)
+        daq.check_rate(rec)
+    except daq.DaqFileError as exc:
+        raise LabError(str(exc)) from None
+    force_col = "force_n" if "force_n" in rec else "acceleration_m_s2" if "acceleration_m_s2" in rec else None
+    if force_col is None:
+        found = [c["column"] for c in rec.description["columns"].values()] + list(rec.description["ignored"])
+        raise LabError(f"{path}: line {rec.description.get('header_line', 1)}: expected columns t_s and "
+                       f"acceleration_m_s2 or force_n (optionally displacement_m, voltage_v; units in brackets, e.g. "
+                       f"'Acc [g]'), got {', '.join(map(str, found))}")
+    t = rec["t_s"]
+    force = rec[force_col] * (moving_mass_kg if force_col == "acceleration_m_s2" else 1.0)
+    disp = rec["displacement_m"] if "displacement_m" in rec else None
+    loop = rec["voltage_v"] if "voltage_v" in rec else None
+    for values in (force, disp, loop):
+        if values is not None and not np.all(np.isfinite(values)):
+            raise LabError(f"{path}: line {rec.line_of(int(np.argmax(~np.isfinite(values))))}: NaN or infinite value")
+    if t.size < 16:
+        raise LabError(f"{path}: only {t.size} samples: too short to be the response to a {n_drive}-sample drive")
     channels = {"force_n": force} | ({"displacement_m": disp} if disp is not None else {})
     notes = []
-    if col_a is not None:
+    if force_col == "force_n" and "acceleration_m_s2" in rec:
         # Both a force and an acceleration: they must be one signal, or one of them is in other units.
-        acc_force = data[:, -1] * moving_mass_kg
-        gain = ls_gain(force, acc_force)
+        gain = ls_gain(force, rec["acceleration_m_s2"] * moving_mass_kg)
         if not abs(gain - 1.0) <= 0.1:
             raise LabError(f"{path}: force_n and acceleration_m_s2 disagree: force_n = {gain:.3g} x moving mass x "
                            "acceleration_m_s2 (expected 1): keep one column, or declare their units")
-        channels["acceleration_m_s2"] = data[:, -1]
+        channels["acceleration_m_s2"] = rec["acceleration_m_s2"]
         notes.append("force_n used; acceleration_m_s2 agrees with it (moving mass x acceleration)")
-    grid = np.arange(n_total) / fs_hz
-    t_end_drive = (n_drive - 1) / fs_hz
+    mode = align or ("loopback" if loop is not None else "prediction")
+    try:
+        where = drive_start_s(mode, t, fs_hz, drive_v=drive_v, loopback_v=loop,
+                              predicted_n=None if predicted_n is None else predicted_n[:n_drive], force_n=force,
+                              max_pretrigger_s=max_pretrigger_s, keep_clock_within_s=max_lag_s)
+    except AlignmentError as exc:
+        raise LabError(f"{path}: {exc}") from None
+    start = float(where["drive_start_s"])
+    file_fs = rec.fs_hz
     tol = 0.5 / max(fs_hz, file_fs)
-    if t[0] > tol or t[-1] < t_end_drive - tol:
-        raise LabError(f"{path}: covers {t[0]:.4g} s to {t[-1]:.4g} s, but the drive runs from 0 to {t_end_drive:.4g} s "
-                       "(t_s = 0 at the drive's first sample): too short, or not the response to this drive")
+    first, last_drive = start + 1.0 / fs_hz, start + n_drive / fs_hz
+    if t[0] > first + tol or t[-1] < last_drive - tol:
+        raise LabError(f"{path}: covers {t[0]:.4g} s to {t[-1]:.4g} s, but the drive's response runs from "
+                       f"{first:.4g} to {last_drive:.4g} s on its clock (aligned by {mode}; one sample after each "
+                       "drive sample): too short, or not the response to this drive")
+    grid = start + (np.arange(n_total) + 1.0) / fs_hz
     covered = int(min(n_total, np.searchsorted(grid, t[-1] + tol, side="right")))
-    resampled = abs(file_fs - fs_hz) > 1e-6 * fs_hz or abs(t[0]) > 1e-9 or t.size < covered
     g = grid[:covered]
+    offset = (g[0] - t[0]) * file_fs
+    resampled = abs(file_fs - fs_hz) > 1e-6 * fs_hz or abs(offset - round(offset)) > 1e-6
     f_grid = np.interp(g, t, force)
     x_grid = np.interp(g, t, disp) if disp is not None else None
+    reading = dict(rec.description, align=where)
+    how = mode + (" (the file's clock kept)" if where.get("clock_kept") else "")
+    reading["summary"] = (f"{rec.summary()}; aligned by {how}: the drive starts at {start:.6g} s "
+                          f"({1e3 * where['pretrigger_s']:.1f} ms after the recording's start"
+                          + (f", correlation {where['correlation']:.3f}" if where["correlation"] is not None else "")
+                          + ")")
     return MeasuredPlay(f_grid, x_grid, covered, file_fs, bool(resampled), hashlib.sha256(raw).hexdigest(), raw,
-                        t, channels, notes)
+                        t, channels, notes, reading)
+
 
 
 def best_lag_samples(measured: np.ndarray, predicted: np.ndarray, max_lag: int) -> tuple[int, float]:
@@ -648,11 +643,14 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     warnings: list[str] = []
 
     # 1: read and align
-    meas = read_measured(measured_path, run.fs_hz, n, n_total, run.model.params.moving_mass_kg)
+    meas = read_measured(measured_path, run.fs_hz, n, n_total, run.model.params.moving_mass_kg, drive_v=drive,
+                         predicted_n=pred["force_n"], daq_spec=run.config.daq.model_dump(),
+                         align=run.settings.align, max_pretrigger_s=run.settings.max_pretrigger_s,
+                         max_lag_s=run.settings.max_lag_s)
     horizon = meas.covered
     pred_f = pred["force_n"][:horizon]
     # 2: check (ilc_trainer.lab_checks: each refusal one line, nothing written)
-    checks.check_time_column(src, meas.t_s, n, run.reference_n, run.fs_hz)
+    checks.check_rate(src, meas.t_s, run.reference_n, run.fs_hz)
     checks.check_channel(src, "the force" if "acceleration_m_s2" not in meas.channels else "force_n",
                          meas.channels["force_n"], meas.file_fs_hz)
     disp_meas = meas.displacement_m
@@ -694,7 +692,7 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     metrics.update(lag_ms=1e3 * lag / run.fs_hz, lag_correlation=lag_corr, correlation=corr, gain=gain,
                    prediction_error=pred_err, sha256=meas.sha256, file=str(measured_path.resolve()),
                    file_fs_hz=meas.file_fs_hz, resampled=meas.resampled, covered_samples=horizon,
-                   displacement_measured=disp_meas is not None, warnings=warnings, reading=meas.notes)
+                   displacement_measured=disp_meas is not None, warnings=warnings, notes=meas.notes, reading=meas.reading)
     rmse_series = [float(h["measured"]["rmse_full_level_n"]) for h in history[:-1] if "measured" in h]
     checks.check_abort(src, meas.force_n, level * run.target_n, s.abort_force_factor,
                        [*rmse_series, metrics["rmse_full_level_n"]], s.abort_rmse_growth)
@@ -893,8 +891,11 @@ def status_rows(run: LabRun) -> list[dict[str, Any]]:
     return rows
 
 
-def write_status(run: LabRun) -> dict[str, Any]:
-    """``lab/status.json``, ``lab/report.md``, ``lab/rmse_per_play.png`` and ``lab/lab.rrd`` from the play folders."""
+def write_status(run: LabRun, artefacts: bool = True) -> dict[str, Any]:
+    """``lab/status.json``, ``lab/report.md``, ``lab/rmse_per_play.png`` and ``lab/lab.rrd`` from the play folders.
+
+    ``artefacts=False`` leaves the figure and the recording as they are (``lab status`` where they are up to date).
+    """
     rows = status_rows(run)
     done = [r for r in rows if r["rmse_n"] is not None]
     doc = {"run_dir": str(run.run_dir.resolve()), "experiment": run.config.name, "fs_hz": run.fs_hz,
@@ -903,9 +904,9 @@ def write_status(run: LabRun) -> dict[str, Any]:
            "limits": run.limits, "settings": run.settings.model_dump()}
     atomic_write_json(run.lab_dir / STATUS_NAME, doc)
     atomic_write_text(run.lab_dir / "report.md", report_markdown(run, rows))
-    if run.config.output.figures and any(r["rmse_n"] is not None for r in rows):
+    if artefacts and run.config.output.figures and any(r["rmse_n"] is not None for r in rows):
         _plot_rmse(run, rows)
-    if run.config.output.rerun != "off":
+    if artefacts and run.config.output.rerun != "off":
         _log_rerun(run, rows)
     return doc
 
@@ -1009,7 +1010,22 @@ def status(run_dir: str | Path) -> dict[str, Any]:
     run = open_run(run_dir)
     if not run.lab_dir.is_dir():
         raise LabError(f"{run.run_dir}: no lab folder yet; start with `lab init {run.run_dir}`")
-    return write_status(run)
+    return write_status(run, artefacts=_artefacts_stale(run))
+
+
+def _artefacts_stale(run: LabRun) -> bool:
+    """Whether ``rmse_per_play.png`` or ``lab.rrd`` is missing or older than a play's files.
+
+    Drawing the figure and writing the recording import matplotlib and rerun (seconds): ``lab status``
+    redoes them only where a step did not (an interrupted one, a play edited by hand).
+    """
+    wanted = []
+    if run.config.output.figures and any(run.lab_dir.glob("play*/measured.json")):
+        wanted.append(run.lab_dir / "rmse_per_play.png")
+    if run.config.output.rerun != "off":
+        wanted.append(run.lab_dir / "lab.rrd")
+    newest = max((p.stat().st_mtime for p in run.lab_dir.glob("play*/*.json")), default=0.0)
+    return any(not w.is_file() or w.stat().st_mtime < newest for w in wanted)
 
 
 
@@ -1065,7 +1081,7 @@ def simulate(run_dir: str | Path, plant: Any, n_plays: int, *, level: float | No
         drive = read_drive(d / "drive.csv")
         meas = plant.play(drive)
         daq = d.parent / f"daq_play{info['play']:02d}.csv"
-        atomic_write_csv(daq, meas.columns(moving_mass_kg=run.model.params.moving_mass_kg))
+        atomic_write_csv(daq, meas.columns(moving_mass_kg=run.model.params.moving_mass_kg, drive_v=drive))
         row: dict[str, Any] = {"play": info["play"], "level": info["level"]}
         if judge:
             clean = plant.response(drive)

@@ -10,7 +10,7 @@ check                      refuses
 :func:`check_overrides`    ``--set`` of anything but ``lab.*``, ``output.*``, ``daq.*`` (and, at ``lab next``,
                            the limits frozen at ``lab init``)
 :func:`check_frozen`       a reference, shaker or limit that changed since ``lab init`` (``lab/limits.json``)
-:func:`check_time_column`  a time column in ms or µs; a file sampled too slowly for the drive's band
+:func:`check_rate`         a file sampled too slowly for the reference's band
 :func:`check_channel`      a dead channel (flat, constant, all zeros, a few levels); clipping at either side
 :func:`check_units`        a channel whose gain against the prediction is a units factor (g, k, m) or inverted
 :func:`check_right_play`   the recording of an earlier play (judged by gain and shape against its measurement)
@@ -161,15 +161,11 @@ def band_hz(signal: np.ndarray, fs_hz: float, share: float = 0.999) -> float:
     return float(np.fft.rfftfreq(signal.size, 1.0 / fs_hz)[min(k, spec.size - 1)])
 
 
-def check_time_column(source: str, t_s: np.ndarray, n_drive: int, reference_n: np.ndarray, fs_hz: float) -> float:
-    """The file's rate from its time column (row count over the span); refuse ms/µs times and a rate too slow
-    for the reference's band (the force the loop scores; the drive's own content above it is the noise's)."""
+def check_rate(source: str, t_s: np.ndarray, reference_n: np.ndarray, fs_hz: float) -> float:
+    """The file's rate from its time column (row count over the span); refuse a rate too slow for the
+    reference's band (the force the loop scores; the drive's own content above it is the noise's). A time
+    column in ms or µs is named by the reader (:mod:`shaker_env.daq`)."""
     span = float(t_s[-1] - t_s[0])
-    duration = (n_drive - 1) / fs_hz
-    for factor, unit in ((1e3, "ms"), (1e6, "µs")):
-        if span > 0.5 * factor * duration and span < 20 * factor * duration:
-            raise LabError(f"{source}: the time column spans {span:.6g} 's' for a {duration:.4g} s drive: it looks "
-                           f"like {unit}; write t_s in seconds (or declare the column's unit)")
     file_fs = (t_s.size - 1) / span if span > 0 else 0.0
     need = RATE_PER_BAND * band_hz(reference_n, fs_hz)
     if file_fs < need:

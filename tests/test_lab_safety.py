@@ -43,13 +43,16 @@ def drive_of(run_dir, k):
 
 
 def daq(path, meas, **changes):
-    """Write the plant's measurement as a DAQ file (acceleration), with columns changed or added."""
+    """Write the plant's measurement as a DAQ file (acceleration; the DAQ's one-sample convention: a row more
+    than the measurement), with columns changed or added (arrays on the measurement's samples)."""
     cols = meas.columns(moving_mass_kg=31.2)
     for key, value in changes.items():
-        if value is None:
-            cols.pop(key, None)
-        else:
-            cols[key] = value
+        value = np.asarray(value, dtype=float)
+        if key == "t_s":  # one tick more at the end
+            value = np.append(value, 2 * value[-1] - value[-2])
+        else:  # the rest row first
+            value = np.concatenate([value[:1], value])
+        cols[key] = value
     atomic_write_csv(path, cols)
     return path
 
@@ -98,7 +101,7 @@ def test_displacement_in_mm_is_named(started, tmp_path):
 def test_time_in_ms_is_named(started, tmp_path):
     run_dir, plant = started
     meas = plant.play(drive_of(run_dir, 1))
-    refused(run_dir, daq(tmp_path / "ms.csv", meas, t_s=1e3 * meas.t_s), "looks like ms")
+    refused(run_dir, daq(tmp_path / "ms.csv", meas, t_s=1e3 * meas.t_s), "looks like milliseconds")
 
 
 @pytest.mark.parametrize("rate_hz", [10.0, 20.0])
@@ -119,7 +122,7 @@ def test_force_and_acceleration_that_disagree_are_refused(started, tmp_path):
     refused(run_dir, daq(tmp_path / "both.csv", meas, force_n=meas.force_n / 1e3), "disagree")
     # the same signal twice is used, and said so
     res = lab.next_play(run_dir, daq(tmp_path / "both_ok.csv", meas, force_n=meas.force_n))
-    assert any("agrees" in note for note in res["measured"]["reading"])
+    assert any("agrees" in note for note in res["measured"]["notes"])
 
 
 # -- dead and clipped channels -----------------------------------------------------------------
@@ -302,7 +305,7 @@ def test_every_play_passes_the_shared_check_and_export_repeats_it(started, tmp_p
 
 
 # -- a property: faults at random plays never move a plant in the region beyond the stroke ------
-FAULT_NEEDLES = {"g": "looks like g", "reuse": "recording of play", "clip": "clipped", "ms": "looks like ms",
+FAULT_NEEDLES = {"g": "looks like g", "reuse": "recording of play", "clip": "clipped", "ms": "looks like milliseconds",
                  "inverted": "inverted", "mm": "looks like mm", "slow": "record at"}
 FAULTS = (*FAULT_NEEDLES, "zero_x")
 
