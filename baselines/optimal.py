@@ -19,6 +19,7 @@ import numpy as np
 from baselines.common import history_entry, log_row, rerun_logger
 from ilc_trainer.config import Config
 from ilc_trainer.outputs import RunResult
+from shaker_env.drive_limits import check_drive
 from shaker_env.qp import (  # noqa: F401  (re-exported: the public names of the optimum)
     ACCEPTED_STATUSES,
     FORCE_SCALE_N,
@@ -36,14 +37,17 @@ def run(config: Config) -> RunResult:
 
     ``RunResult.extra`` holds ``certificate`` (see :func:`solve_optimal`) and, flat for tables,
     ``solver_status``, ``duality_gap_rel``, ``primal_objective_n2``, ``dual_objective_n2``,
-    ``build_s`` and ``solve_s``.
+    ``build_s`` and ``solve_s``; with a ``limits:`` section, ``drive_limits`` (what
+    :func:`shaker_env.drive_limits.check_drive` measured on the drive).
     """
     t0 = time.perf_counter()
     reference = config.build_reference()
     model = config.build_model()
     opt = config.optimal
+    limits = config.drive_limits()
     sol = solve_optimal(model, reference.force_n, v_max_v=opt.v_max, optimise_offset=opt.optimise_offset,
-                        tolerance=opt.tolerance, end_at_rest=opt.end_at_rest, robust=config.robust_models(model))
+                        tolerance=opt.tolerance, end_at_rest=opt.end_at_rest, robust=config.robust_models(model),
+                        limits=limits)
     wall = time.perf_counter() - t0
     row = history_entry(0, reference.force_n, sol.offset_n, sol.force_n, wall, config.tolerance_n,
                         reference.fs_hz, peak_voltage_v=float(np.max(np.abs(sol.drive_v))),
@@ -61,6 +65,8 @@ def run(config: Config) -> RunResult:
         "solve_s": sol.solve_s,
         "v_max_v": cert["v_max_v"],
     }
+    if limits.active:  # smooth drives on request (limits:): checked on the drive handed out
+        extra["drive_limits"] = check_drive(sol.drive_v, reference.fs_hz, limits, what="the optimum's drive")
     with rerun_logger(config, "optimal", cert["v_max_v"]) as log:  # one "iteration": the optimum
         log_row(log, row, row["rmse_n"], reference.force_n, sol.drive_v, sol.force_n, sol.displacement_m,
                 reference.fs_hz)

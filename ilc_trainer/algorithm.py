@@ -52,6 +52,7 @@ from ilc_trainer.config import Config, ConfigError
 from ilc_trainer.network import DeviceError, InverseMLP, net_device, nguyen_widrow_, resolve_device, train_rprop
 from ilc_trainer.outputs import RunResult
 from ilc_trainer.state import RefineState, TrainerState
+from shaker_env.drive_limits import DriveLimits, check_drive
 from shaker_env.limits import SafeDrive, make_safe, runout_samples
 from shaker_env.metrics import best_offset_n, evaluate, rmse, within_tolerance
 from shaker_env.model import ShakerModel, SimResult
@@ -145,7 +146,8 @@ def _lipschitz(b: np.ndarray, a: np.ndarray) -> float:
 def refine(model: ShakerModel, reference_n: np.ndarray, start: RefineState, *, offset_n: float,
            fit_offset: bool, v_max: float, steps: int, stroke_margin: float = 0.005,
            stroke_weight: float = 4.0, dual_every: int = 50,
-           runout_s: float | None = None, robust: Sequence[ShakerModel] = ()) -> tuple[RefineState, float]:
+           runout_s: float | None = None, robust: Sequence[ShakerModel] = (),
+           limits: DriveLimits | None = None) -> tuple[RefineState, float]:
     """Gradient-ILC trials on the model: minimise ``||F(V) - F_ref - b||^2`` over ``|V| <= v_max``,
     ``|x(V)| <= (1 - stroke_margin) * stroke`` (drive and run-out) and ``F_runout(V) = 0``.
 
@@ -165,11 +167,23 @@ def refine(model: ShakerModel, reference_n: np.ndarray, start: RefineState, *, o
     With ``robust`` models (the corners of the robust region) the stroke limit is derated by the ratio
     of the model's to the worst corner's peak displacement for the starting drive, so that over the
     iterations the drive comes to keep the stroke on all of them.
+    With ``limits`` (``limits:``, slew and band; :mod:`shaker_env.drive_limits`) a clip is no longer the
+    projection onto the allowed drives, so the refinement is the limits' QP on the model instead: the same
+    objective and constraints (stroke margin, end at rest, robust corners), solved exactly
+    (:func:`shaker_env.qp.solve_optimal`), which is where these trials converge.
     Returns the new state and the offset; the drive still has to go through
     :func:`shaker_env.limits.make_safe`.
     """
     ref = np.asarray(reference_n, dtype=float)
     n = ref.size
+    if limits is not None and limits.active:
+        from shaker_env.qp import solve_optimal
+
+        sol = solve_optimal(model, ref if fit_offset else ref + offset_n, v_max_v=v_max,
+                            stroke_m=(1.0 - stroke_margin) * model.params.stroke_m, optimise_offset=fit_offset,
+                            end_at_rest=True, tolerance=1e-7, robust=robust, limits=limits)
+        offset = sol.offset_n if fit_offset else float(offset_n)
+        return RefineState(sol.drive_v, sol.drive_v.copy(), 1.0, start.multipliers, start.steps_done + steps), offset
     tail = np.zeros(runout_samples(model, runout_s))
     b_f, a_f = model.transfer_function("force")
     b_x, a_x = model.transfer_function("displacement")
@@ -329,6 +343,10 @@ def run(
 
     # Every drive handed out keeps the stroke on the corners of the robust region too (robust.mismatch_pct).
     robust = config.robust_models(linear)
+    limits = config.drive_limits()
+    if limits.active and ilc.refine_steps == 0:
+        raise ConfigError(f"{config.source}: limits: the trainer keeps them through its refinement; "
+                          "set ilc.refine_steps > 0 (or remove limits:)")
 
     def safe(drive_v: np.ndarray) -> SafeDrive:
         return make_safe(linear, drive_v, v_max, brake_samples=brake_samples, runout_s=ilc.runout_s, robust=robust)
@@ -409,12 +427,13 @@ def run(
                     linear, ref, state.refine_state, offset_n=start_offset,
                     fit_offset=least_squares, v_max=v_max, steps=ilc.refine_steps,
                     stroke_margin=ilc.refine_stroke_margin, stroke_weight=ilc.refine_stroke_weight,
-                    dual_every=ilc.refine_dual_every, runout_s=ilc.runout_s, robust=robust)
+                    dual_every=ilc.refine_dual_every, runout_s=ilc.runout_s, robust=robust, limits=limits)
                 refined = safe(state.refine_state.drive_v)
                 if least_squares:
                     offset = best_offset_n(ref, refined.sim.force_n)
-                # The refinement never hands out something worse than the network's own drive.
-                if rmse(ref + offset, refined.sim.force_n) <= ann_rmse:
+                # The refinement never hands out something worse than the network's own drive (with
+                # limits: the network's drive does not keep them, the refined one does).
+                if limits.active or rmse(ref + offset, refined.sim.force_n) <= ann_rmse:
                     chosen, source = refined, "refined"
                 else:
                     offset = ann_offset
@@ -512,6 +531,9 @@ def build_result(config: Config, state: TrainerState, model: ShakerModel, refere
         "hidden": config.ilc.hidden,
         "final_safety_scale": safe.scale,
     }
+    limits = config.drive_limits()
+    if limits.active:  # smooth drives on request (limits:): checked on the drive handed out
+        extra["drive_limits"] = check_drive(safe.drive_v, reference.fs_hz, limits, what="the trainer's drive")
     extra.update(convergence_slopes(state.history))
     return RunResult(method="ilc", reference=reference, offset_n=state.best_offset_n, drive_v=safe.drive_v,
                      force_n=safe.sim.force_n, displacement_m=safe.sim.displacement_m, history=state.history,

@@ -27,6 +27,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from shaker_env.drive_limits import DriveLimits
 from shaker_env.io import YAMLInputError, load_yaml
 from shaker_env.model import ShakerModel
 from shaker_env.params import ShakerParams
@@ -296,6 +297,22 @@ class RobustConfig(_Section):
                                             "uncertainty: nominal model only)")
 
 
+class LimitsConfig(_Section):
+    """``limits:``: smooth drives on request (:mod:`shaker_env.drive_limits`; both off by default).
+
+    Enforced by the optimum and the lab step (constraints of their QP) and by the trainer's refinement
+    (then the limits' QP on the model), checked on the written drive: the slew within 0.1 %, at most
+    0.1 % of the power above ``f_max_hz``, and with either limit the drive starts and ends at 0 V.
+    """
+
+    max_slew_v_per_s: float | None = Field(None, gt=0, allow_inf_nan=False,
+                                           description="largest |dV/dt| between consecutive samples (and from/to "
+                                                       "0 V at the ends), V/s (None: no limit)")
+    f_max_hz: float | None = Field(None, gt=0, allow_inf_nan=False,
+                                   description="band edge of the drive, Hz: the drive is a cubic spline with knots "
+                                               "every 0.75 / f_max_hz s (None: no band limit)")
+
+
 class LabConfig(_Section):
     """``lab:``: the play-measure-correct loop on the real shaker (``python -m ilc_trainer lab ...``)."""
 
@@ -356,6 +373,7 @@ class Config(_Section):
     optimal: OptimalConfig = OptimalConfig()
     sb3: SB3Config = SB3Config()
     robust: RobustConfig = RobustConfig()
+    limits: LimitsConfig = LimitsConfig()
     lab: LabConfig = LabConfig()
     plant: dict[str, Any] | None = Field(None, description="a simulated plant to play on (shaker_env.plant.PlantSpec)")
     output: OutputConfig = OutputConfig()
@@ -411,6 +429,17 @@ class Config(_Section):
             return ShakerParams.from_dict(self.shaker, source=f"{self.source}: shaker")
         except ValueError as exc:
             raise ConfigError(str(exc)) from None
+
+    def drive_limits(self) -> DriveLimits:
+        """The ``limits:`` section as :class:`shaker_env.drive_limits.DriveLimits` (checked against the rate)."""
+        from shaker_env.drive_limits import check_band
+
+        limits = DriveLimits(self.limits.max_slew_v_per_s, self.limits.f_max_hz)
+        try:
+            check_band(limits, self.reference.fs_hz)
+        except ValueError as exc:
+            raise ConfigError(f"{self.source}: {exc}") from None
+        return limits
 
     def build_model(self, stroke_mode: str | None = None) -> ShakerModel:
         """The shaker model at the reference's rate."""

@@ -405,7 +405,8 @@ def correct(run: LabRun, model: ShakerModel, drive_full_v: np.ndarray, force_ful
             sol = solve_qp(model, target, v_bound, limit, optimise_offset=False, end_at_rest=True,
                            drive_offset_v=v0, force_offset_n=force_full_n, displacement_offset_m=x0,
                            terminal_offset=terminal, drive_weight_n2_per_v2=run.settings.drive_weight,
-                           tolerance=STEP_TOLERANCE, error_variables=False)
+                           tolerance=STEP_TOLERANCE, error_variables=False,
+                           limits=run.config.drive_limits(), fs_hz=run.fs_hz)
             break
         except OptimalSolveError as exc:
             if attempt:

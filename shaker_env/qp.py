@@ -42,6 +42,7 @@ import clarabel
 import numpy as np
 import scipy.sparse as sp
 
+from shaker_env.drive_limits import DriveLimits, band_basis, check_band, slew_rows
 from shaker_env.limits import (
     STROKE_MARGIN,
     Runout,
@@ -123,24 +124,31 @@ class QPProblem:
     end_at_rest: bool = False
     i_offset: int | None = None
     objective_constant: float = 0.0
+    #: with a band limit the solver's variables are ``y``, the layout above is ``x = expand @ y + shift``
+    expand: sp.csc_matrix | None = None
+    shift: np.ndarray | None = None
 
     @property
     def n_states(self) -> int:
         """State dimension of the main system."""
         return int(self.scales.size)
 
+    def full(self, x: np.ndarray) -> np.ndarray:
+        """The solver's vector in the layout above (itself unless a band limit re-parametrised the drive)."""
+        return x if self.expand is None else self.expand @ x + self.shift
+
     def drive_v(self, x: np.ndarray) -> np.ndarray:
         """The drive (correction) samples (V) of a solution vector ``x``."""
-        return x[: self.n_samples].copy()
+        return self.full(x)[: self.n_samples].copy()
 
     def states(self, x: np.ndarray) -> np.ndarray:
         """Unscaled states ``(n, N)`` of the main system after each sample."""
         n, k = self.n_samples, self.n_states
-        return x[n:n + k * n].reshape(n, k) * self.scales
+        return self.full(x)[n:n + k * n].reshape(n, k) * self.scales
 
     def offset_n(self, x: np.ndarray) -> float:
         """The offset ``b`` (N) from a solution vector ``x`` (0 when not optimised)."""
-        return float(x[self.i_offset] * FORCE_SCALE_N) if self.i_offset is not None else 0.0
+        return float(self.full(x)[self.i_offset] * FORCE_SCALE_N) if self.i_offset is not None else 0.0
 
 
 def _as_signal(value: np.ndarray | None, n: int, name: str) -> np.ndarray:
@@ -171,7 +179,8 @@ def build_qp(system: LinearDynamics, reference_n: np.ndarray, v_max_v: float, st
              drive_offset_v: np.ndarray | None = None, force_offset_n: np.ndarray | None = None,
              displacement_offset_m: np.ndarray | None = None, terminal_offset: np.ndarray | None = None,
              drive_weight_n2_per_v2: float = 0.0, robust: Sequence[LinearDynamics] = (),
-             error_variables: bool = True) -> QPProblem:
+             error_variables: bool = True, limits: DriveLimits | None = None,
+             fs_hz: float | None = None) -> QPProblem:
     """Assemble the scaled sparse QP of the module docstring.
 
     Args:
@@ -191,6 +200,10 @@ def build_qp(system: LinearDynamics, reference_n: np.ndarray, v_max_v: float, st
         error_variables: keep the scaled force errors as variables (see :class:`QPProblem`); without them
             the KKT system is smaller and the solve faster (about 15 % on a lab step), for the same
             minimiser, but the solver's relative gap no longer measures the error itself.
+        limits: slew and band limits on the whole drive ``V0 + dV`` (:mod:`shaker_env.drive_limits`): slew
+            as linear rows on consecutive samples, the band as ``V = B u`` on a spline basis; with either,
+            the first and the last sample with a bound above 0 V are held at 0 V.
+        fs_hz: the drive's rate for ``limits`` (default: ``system.fs_hz``).
     """
     ref = check_reference(reference_n)
     n = ref.size
@@ -200,6 +213,16 @@ def build_qp(system: LinearDynamics, reference_n: np.ndarray, v_max_v: float, st
     v_max = np.broadcast_to(np.asarray(v_max_v, dtype=float), (n,))
     if not np.all(np.isfinite(v_max)) or np.any(v_max < 0):
         raise ValueError("v_max_v: expected finite voltage bounds >= 0 V")
+    limits = limits if limits is not None and limits.active else None
+    fs = float(fs_hz if fs_hz is not None else getattr(system, "fs_hz", 0.0))
+    if limits is not None:
+        if not fs > 0:
+            raise ValueError("build_qp: limits need the drive's rate (fs_hz)")
+        check_band(limits, fs)
+        live = np.flatnonzero(v_max > 0)
+        v_max = v_max.copy()
+        if live.size:  # the drive starts and ends at 0 V (its run-out, if any, is held at 0 V anyway)
+            v_max[[live[0], live[-1]]] = 0.0
     if not np.isfinite(drive_weight_n2_per_v2) or drive_weight_n2_per_v2 < 0:
         raise ValueError(f"drive_weight_n2_per_v2: expected a finite weight >= 0, got {drive_weight_n2_per_v2!r}")
 
@@ -262,6 +285,12 @@ def build_qp(system: LinearDynamics, reference_n: np.ndarray, v_max_v: float, st
         rows = place(sp.kron(eye_n, sp.csr_matrix(ch[3][None, :]), format="csr"), col, n)
         ineq += [rows, -rows]
         rhs += [np.full(n, stroke_m), np.full(n, stroke_m)]
+    if limits is not None and limits.max_slew_v_per_s is not None:
+        # |V_{i+1} - V_i| <= slew / fs on the whole drive V0 + dV
+        d = slew_rows(n)
+        step_v = limits.max_slew_v_per_s / fs
+        ineq += [place(d, i_v, n - 1), -place(d, i_v, n - 1)]
+        rhs += [step_v - d @ v0, step_v + d @ v0]
     a_in = sp.vstack(ineq, format="csc")
     b_in = np.concatenate(rhs)
 
@@ -277,11 +306,35 @@ def build_qp(system: LinearDynamics, reference_n: np.ndarray, v_max_v: float, st
         p = sp.triu(sp.diags(diag) + 2.0 * (err_map.T @ err_map)).tocsc()  # Clarabel reads the upper triangle
         q = 2.0 * (err_map.T @ err_rhs)
         constant = float(err_rhs @ err_rhs)
+    a_all, b_all = sp.vstack([a_eq, a_in]).tocsc(), np.concatenate([b_eq, b_in])
+    n_in = a_in.shape[0]
+    expand = shift = None
+    if limits is not None and limits.f_max_hz is not None:
+        # The whole drive on the band's basis: x = T y + c with V0 + dV = B u, i.e. dV = B u - V0.
+        basis = band_basis(n, fs, limits.f_max_hz, zero_ends=True)
+        expand = sp.block_diag([basis, sp.identity(n_x - n)], format="csc")
+        shift = np.concatenate([-v0, np.zeros(n_x - n)])
+        upper = sp.triu(p)
+        p_full = (upper + upper.T - sp.diags(upper.diagonal())).tocsc()
+        constant += float(0.5 * shift @ (p_full @ shift) + q @ shift)
+        q = expand.T @ (p_full @ shift + q)
+        p = sp.triu(expand.T @ p_full @ expand).tocsc()
+        b_all = b_all - a_all @ shift
+        a_all = (a_all @ expand).tocsr()
+        a_all.eliminate_zeros()
+        # Rows the basis made empty (the bounds of the two end samples, 0 <= 0) leave the cone no interior.
+        empty = np.diff(a_all.indptr) == 0
+        empty[:n_eq] = False
+        if np.any(b_all[empty] < -1e-12):
+            raise ValueError("build_qp: the band's basis cannot meet the drive offset's bounds")
+        a_all, b_all = a_all[~empty].tocsc(), b_all[~empty]
+        n_in -= int(empty.sum())
     return QPProblem(
-        P=p, q=q, A=sp.vstack([a_eq, a_in]).tocsc(), b=np.concatenate([b_eq, b_in]),
-        cones=[clarabel.ZeroConeT(n_eq), clarabel.NonnegativeConeT(a_in.shape[0])],
+        P=p, q=q, A=a_all, b=b_all,
+        cones=[clarabel.ZeroConeT(n_eq), clarabel.NonnegativeConeT(n_in)],
         n_samples=n, optimise_offset=optimise_offset, n_equalities=n_eq, scales=scales,
         end_at_rest=end_at_rest, i_offset=i_b if optimise_offset else None, objective_constant=constant,
+        expand=expand, shift=shift,
     )
 
 
@@ -417,6 +470,8 @@ def solve_qp(system: LinearDynamics, reference_n: np.ndarray, v_max_v: float, st
         "n_robust_systems": len(offsets.get("robust", ()) or ()),
         "error_variables": bool(offsets.get("error_variables", True)),
     }
+    if offsets.get("limits") is not None and offsets["limits"].active:
+        certificate["limits"] = offsets["limits"].to_dict()
     return QPSolution(correction_v=drive - v0, offset_n=qp.offset_n(x), force_n=force, displacement_m=disp,
                       states=states, certificate=certificate, build_s=build_s, solve_s=solve_s)
 
@@ -470,6 +525,7 @@ def solve_optimal(
     max_threads: int = 0,
     robust: Sequence[ShakerModel] = (),
     system: LinearDynamics | None = None,
+    limits: DriveLimits | None = None,
 ) -> OptimalSolution:
     """Solve the constrained optimum for ``reference_n`` on ``model``.
 
@@ -489,6 +545,8 @@ def solve_optimal(
             must stay within the stroke too: a drive that is safe on all of them.
         system: dynamics to optimise through instead of ``model``'s own (e.g. a simulated plant's full
             dynamics with a flexible base); ``model`` still gives the limits and the final check.
+        limits: slew and band limits of the drive (:mod:`shaker_env.drive_limits`; default: none). The
+            safety clipping and scaling afterwards keep them (a scaled drive slews less).
 
     Returns:
         An :class:`OptimalSolution`. The handed-out drive is the solver's drive clipped to +-v_max and,
@@ -510,7 +568,7 @@ def solve_optimal(
     for _ in range(ROBUST_ROUNDS + 1):
         sol = solve_qp(system if system is not None else model, ref, v_max, stroke, optimise_offset=optimise_offset,
                        end_at_rest=end_at_rest, tolerance=tolerance, verbose=verbose, max_threads=max_threads,
-                       robust=tuple(active))
+                       robust=tuple(active), limits=limits, fs_hz=model.fs_hz)
         build_s, solve_s = build_s + sol.build_s, solve_s + sol.solve_s
         peaks = [(_peak_with_runout(r, sol.correction_v), i) for i, r in enumerate(robust) if r not in active]
         over = sorted(((pk, i) for pk, i in peaks if pk > stroke * (1.0 + 1e-6)), reverse=True)

@@ -1,0 +1,126 @@
+"""Smooth drives on request (``limits:``): the slew and band limits hold on the drive every layer writes."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ilc_trainer.config import ConfigError, load_config
+from shaker_env.drive_limits import (
+    BAND_POWER_TOLERANCE,
+    SLEW_TOLERANCE_REL,
+    DriveLimitError,
+    DriveLimits,
+    check_drive,
+    max_slew_v_per_s,
+    power_above,
+)
+from shaker_env.io import read_csv
+from shaker_env.model import ShakerModel
+from shaker_env.qp import build_qp, solve_optimal, solve_qp
+
+ROOT = Path(__file__).resolve().parents[1]
+CI = ROOT / "configs" / "ci.yaml"
+FS = 1000.0
+
+
+@pytest.fixture(scope="module")
+def model() -> ShakerModel:
+    return ShakerModel(fs_hz=FS)
+
+
+@pytest.fixture(scope="module")
+def harsh() -> np.ndarray:
+    """A reference with content far above 50 Hz and fast edges: the unconstrained optimum slews hard."""
+    t = np.arange(2500) / FS
+    w = np.sin(np.pi * t / t[-1]) ** 2
+    ref = w * (150 * np.sin(2 * np.pi * 3 * t) + 40 * np.sin(2 * np.pi * 35 * t) + 15 * np.sin(2 * np.pi * 90 * t))
+    return np.pad(ref, 300)
+
+
+def _holds(drive: np.ndarray, limits: DriveLimits) -> None:
+    """The limits as the issue states them: max |dV| * fs, the spectrum above f_max_hz, 0 V at both ends."""
+    if limits.max_slew_v_per_s is not None:
+        steps = np.abs(np.diff(np.concatenate([[0.0], drive, [0.0]]))) * FS
+        assert steps.max() <= limits.max_slew_v_per_s * (1 + SLEW_TOLERANCE_REL)
+    if limits.f_max_hz is not None:
+        spectrum = np.abs(np.fft.rfft(drive)) ** 2
+        above = spectrum[np.fft.rfftfreq(drive.size, 1 / FS) > limits.f_max_hz].sum() / spectrum.sum()
+        assert above <= BAND_POWER_TOLERANCE
+    assert abs(drive[0]) <= 1e-6 and abs(drive[-1]) <= 1e-6
+
+
+@pytest.mark.parametrize("limits", [DriveLimits(300.0, None), DriveLimits(None, 50.0), DriveLimits(300.0, 50.0)],
+                         ids=["slew", "band", "both"])
+def test_the_optimum_keeps_the_limits_and_pays_for_them(model, harsh, limits) -> None:
+    free = solve_optimal(model, harsh)
+    # the test is meaningful only if the unconstrained optimum breaks what is asked
+    assert max_slew_v_per_s(free.drive_v, FS) > 2 * 300.0 and power_above(free.drive_v, FS, 50.0) > 0.01
+    sol = solve_optimal(model, harsh, limits=limits)
+    _holds(sol.drive_v, limits)
+    assert check_drive(sol.drive_v, FS, limits)["ok"]
+    assert np.max(np.abs(sol.drive_v)) <= model.params.v_limit_v + 1e-12
+    assert sol.rmse_n > free.rmse_n  # a smaller feasible set: never better
+    # the QP's own prediction is the model's response to the drive (the basis did not break the dynamics)
+    np.testing.assert_allclose(model.simulate(sol.qp_drive_v).force_n, sol.qp_force_n, atol=1e-6)
+
+
+def test_a_slew_binding_optimum_sits_on_the_limit(model, harsh) -> None:
+    sol = solve_optimal(model, harsh, limits=DriveLimits(300.0, None))
+    assert max_slew_v_per_s(sol.drive_v, FS) == pytest.approx(300.0, rel=2e-3)
+
+
+def test_the_lab_step_with_limits_gives_a_smooth_drive_from_a_harsh_one(model, harsh) -> None:
+    """A correction from a drive that breaks the limits (V0 a square wave): the new drive V0 + dV keeps them."""
+    n = harsh.size
+    v0 = np.where(np.arange(n) % 40 < 20, 1.0, -1.0)
+    sim = model.simulate(v0)
+    limits = DriveLimits(500.0, 40.0)
+    sol = solve_qp(model, harsh, 5.0, model.params.stroke_m * 0.99, optimise_offset=False,
+                   drive_offset_v=v0, force_offset_n=sim.force_n, displacement_offset_m=sim.displacement_m,
+                   terminal_offset=sim.final_state, limits=limits, fs_hz=FS, tolerance=1e-7)
+    _holds(v0 + sol.correction_v, limits)
+
+
+def test_no_limits_build_the_same_qp(model, harsh) -> None:
+    a = build_qp(model, harsh, 5.0, 0.079)
+    b = build_qp(model, harsh, 5.0, 0.079, limits=DriveLimits())
+    assert (a.A != b.A).nnz == 0 and np.array_equal(a.b, b.b) and b.expand is None
+
+
+def test_check_drive_names_what_is_broken() -> None:
+    step = np.concatenate([np.zeros(10), np.full(100, 2.0), np.zeros(10)])
+    with pytest.raises(DriveLimitError, match=r"slews at 2000 V/s, beyond limits.max_slew_v_per_s 100"):
+        check_drive(step, FS, DriveLimits(100.0, None), what="x")
+    with pytest.raises(DriveLimitError, match="above limits.f_max_hz 20 Hz"):
+        check_drive(step, FS, DriveLimits(None, 20.0))
+    with pytest.raises(DriveLimitError, match="starts at 1 V"):
+        check_drive(np.ones(50), FS, DriveLimits(None, 20.0))
+
+
+def test_limits_config_is_checked(tmp_path) -> None:
+    assert load_config(CI).drive_limits() == DriveLimits()  # off by default: results stay
+    cfg = load_config(CI, ["limits.f_max_hz=600"])
+    with pytest.raises(ConfigError, match="limits.f_max_hz: 600 Hz is not below the Nyquist rate"):
+        cfg.drive_limits()
+    with pytest.raises(ConfigError, match="max_slew_v_per_s"):
+        load_config(CI, ["limits.max_slew_v_per_s=-3"])
+
+
+def test_optimal_and_trainer_runs_write_drives_within_the_limits(tmp_path) -> None:
+    from baselines.optimal import main as optimal_main
+    from ilc_trainer import cli
+
+    sets = ["limits.max_slew_v_per_s=150", "limits.f_max_hz=30"]
+    limits = DriveLimits(150.0, 30.0)
+    out_opt, out_ilc = tmp_path / "opt", tmp_path / "ilc"
+    assert optimal_main(["--config", str(CI), "--out", str(out_opt), "--rerun", "off",
+                         *[a for s in sets for a in ("--set", s)]]) == 0
+    assert cli.main(["--config", str(CI), "--out", str(out_ilc), "--rerun", "off", "--no-progress",
+                     "--set", "ilc.max_iterations=2", *[a for s in sets for a in ("--set", s)]]) == 0
+    for out in (out_opt, out_ilc):
+        drive = np.asarray(read_csv(out / "drive.csv")["voltage_v"])
+        _holds(drive, limits)
+        doc = json.loads((out / "metrics.json").read_text())
+        assert doc["drive_limits"]["ok"] and doc["drive_limits"]["limits"] == limits.to_dict()
