@@ -1,0 +1,173 @@
+"""``export`` for real generators: 24-bit WAV, other rates, the model used, every corner, no overwrite."""
+
+import hashlib
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from conftest import finished_run as make_run
+
+from ilc_trainer import lab
+from ilc_trainer.export import (
+    AC_COUPLING_CUTOFF_HZ,
+    ExportError,
+    export,
+    fade,
+    read_wav_pcm24,
+    wav_pcm24,
+)
+from shaker_env.io import read_csv
+from shaker_env.limits import simulate_with_runout
+from shaker_env.model import ShakerModel
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = {
+    "name": "exporttest", "seed": 1,
+    "reference": {"synthetic": "walking", "pace_hz": 2.0, "duration_s": 3.0, "seed": 5, "pad_samples": 500,
+                  "amplitude": 0.6},
+    "robust": {"mismatch_pct": 2.0},
+    "output": {"rerun": "off", "figures": False},
+}
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    return make_run(tmp_path_factory.mktemp("export"), CONFIG)
+
+
+@pytest.fixture
+def run_dir(finished, tmp_path):
+    dst = tmp_path / "run"
+    shutil.copytree(finished, dst)
+    return dst
+
+
+def test_wav_pcm24_round_trip_is_exact_to_one_step() -> None:
+    x = np.concatenate([[0.0, 1.0, -1.0, 0.5, -0.25], np.sin(np.linspace(0, 40, 1000))])
+    data = wav_pcm24(x, 48000)
+    rate, back = read_wav_pcm24(data)
+    assert rate == 48000 and back.size == x.size
+    assert np.max(np.abs(back - x)) <= 0.5 / (2**23 - 1) + 1e-15
+    # read back by an independent reader: scipy gives 24-bit PCM as int32 shifted left by 8 bits
+    import io
+
+    from scipy.io import wavfile
+
+    rate2, ints = wavfile.read(io.BytesIO(data))
+    assert rate2 == 48000 and ints.dtype == np.int32
+    np.testing.assert_allclose(ints / 256 / (2**23 - 1), x, atol=1e-6)
+
+
+def test_fade_ends_at_exactly_zero() -> None:
+    out = fade(np.ones(100), 10)
+    assert out[0] == 0.0 and out[-1] == 0.0 and np.all(out[10:-10] == 1.0)
+    assert np.all(np.diff(out[:10]) > 0)
+
+
+def test_wav_is_24_bit_pcm_with_the_sidecar_the_model_and_every_corner(run_dir, tmp_path) -> None:
+    out = tmp_path / "drive.wav"
+    doc = export(run_dir, out, ramp_s=0.2)
+    rate, samples = read_wav_pcm24(out.read_bytes())
+    faded = fade(np.asarray(read_csv(run_dir / "drive.csv")["voltage_v"]), 200)
+    assert rate == 1000
+    np.testing.assert_allclose(samples * doc["wav_full_scale_v"], faded, atol=5.0 / 2**23)
+    side = json.loads((tmp_path / "drive.wav.json").read_text())
+    assert side["wav_encoding"] == "24-bit integer PCM" and side["sha256"] == hashlib.sha256(out.read_bytes()).hexdigest()
+    assert side["robust_region"]["corners_checked"] == 16  # K, omega, xi, eps at +-: every corner
+    assert "run's model" in side["model"]["source"]
+    # the predicted RMSE of the ramped file is the model's response to it against the reference
+    model = ShakerModel(fs_hz=1000.0)
+    ref = np.asarray(read_csv(run_dir / "force.csv")["reference_n"])
+    expected = np.sqrt(np.mean((ref - model.simulate(faded).force_n) ** 2))
+    assert side["predicted_rmse_n"] == pytest.approx(expected, rel=1e-9)
+    # the drive is a gait drive: most of its power is below the AC-coupled cutoff, and export says so
+    assert side["power_below_ac_cutoff"] > 0.5
+    assert any(f"{AC_COUPLING_CUTOFF_HZ:g} Hz" in w for w in side["warnings"])
+    assert export(run_dir, tmp_path / "f.wav", ramp_s=0.2, wav_float=True)["wav_encoding"] == "32-bit float"
+
+
+def test_rate_48k_resamples_and_is_checked_at_that_rate(run_dir, tmp_path) -> None:
+    out = tmp_path / "drive48k.wav"
+    doc = export(run_dir, out, ramp_s=0.2, rate_hz=48000.0)
+    rate, samples = read_wav_pcm24(out.read_bytes())
+    assert rate == 48000 and doc["fs_hz"] == 48000.0
+    faded = fade(np.asarray(read_csv(run_dir / "drive.csv")["voltage_v"]), 200)
+    assert samples.size == 48 * faded.size
+    volts = samples * doc["wav_full_scale_v"]
+    # every 48th sample is the drive's own sample (the polyphase filter interpolates), to the filter's ripple
+    np.testing.assert_allclose(volts[::48], faded, atol=0.02 * np.max(np.abs(faded)))
+    assert np.max(np.abs(volts)) <= 5.0 and volts[0] == 0.0 and volts[-1] == 0.0
+    # the stroke check is on the model at 48 kHz: its displacement is the 1 kHz one to within the interpolation
+    peak48 = max(float(np.max(np.abs(simulate_with_runout(ShakerModel(fs_hz=48000.0), volts)[0].displacement_m))), 0)
+    assert doc["predicted_peak_displacement_m"] >= peak48 - 1e-12
+    assert doc["resampling"]["up"] == 48 and doc["resampling"]["down"] == 1
+
+
+def test_rate_below_the_drives_band_is_refused(run_dir, tmp_path) -> None:
+    with pytest.raises(ExportError, match="would alias"):
+        export(run_dir, tmp_path / "x.csv", ramp_s=0.2, rate_hz=10.0)
+    with pytest.raises(ExportError, match="--rate"):
+        export(run_dir, tmp_path / "x.csv", ramp_s=0.2, rate_hz=float("inf"))
+    assert not (tmp_path / "x.csv").exists()
+
+
+def test_no_file_is_replaced_without_overwrite_and_never_a_foreign_one(run_dir, tmp_path) -> None:
+    # `export RUN --out settings` must not replace a user's settings.json (the sidecar's name)
+    settings = tmp_path / "settings.json"
+    settings.write_text('{"mine": 1}')
+    for overwrite in (False, True):
+        with pytest.raises(ExportError, match="settings.json"):
+            export(run_dir, tmp_path / "settings", ramp_s=0.2, overwrite=overwrite)
+    assert settings.read_text() == '{"mine": 1}' and not (tmp_path / "settings").exists()
+    # an earlier export: refused without --overwrite, replaced with it
+    out = tmp_path / "drive.csv"
+    export(run_dir, out, ramp_s=0.2)
+    with pytest.raises(ExportError, match="--overwrite"):
+        export(run_dir, out, ramp_s=0.3)
+    doc = export(run_dir, out, ramp_s=0.3, overwrite=True)
+    assert doc["ramp_s"] == pytest.approx(0.3)
+    # a file of the user's under the export's name: never replaced, not even with --overwrite
+    foreign = tmp_path / "thesis.csv"
+    foreign.write_text("mine")
+    with pytest.raises(ExportError, match="not written by export"):
+        export(run_dir, foreign, ramp_s=0.2, overwrite=True)
+    assert foreign.read_text() == "mine" and not (tmp_path / "thesis.csv.json").exists()
+    with pytest.raises(ExportError, match="unknown suffix .flac"):
+        export(run_dir, tmp_path / "x.flac", ramp_s=0.2)
+
+
+def test_a_play_export_uses_the_plays_model_and_checks_the_corners(run_dir, tmp_path) -> None:
+    lab.init(run_dir)
+    play = run_dir / "lab" / "play01"
+    out = tmp_path / "p.csv"
+    doc = export(run_dir, out, play=1, ramp_s=0.2)
+    assert doc["robust_region"]["corners_checked"] == 16 and "run's model" in doc["model"]["source"]
+    params = dict(doc["model"]["params"], latency_s=0.004)
+    (play / "model.json").write_text(json.dumps({"params": params}))
+    doc = export(run_dir, tmp_path / "q.csv", play=1, ramp_s=0.2)
+    assert doc["model"]["params"]["latency_s"] == 0.004 and doc["model"]["source"].endswith("model.json")
+    (play / "model.json").write_text(json.dumps({"params": {"no_such_field": 1}}))
+    with pytest.raises(ExportError, match="model.json"):
+        export(run_dir, tmp_path / "r.csv", play=1, ramp_s=0.2)
+
+
+def test_cli_ramp_overflow_is_one_line_and_exit_2(run_dir, tmp_path) -> None:
+    proc = subprocess.run([sys.executable, "-m", "ilc_trainer", "export", str(run_dir), "--out",
+                           str(tmp_path / "x.csv"), "--ramp-s", "1e306"], capture_output=True, text=True, cwd=ROOT)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.startswith("error: --ramp-s 1e+306: longer than the reference's zero padding")
+    assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "x.csv").exists()
+
+
+def test_a_config_with_limits_records_the_check(run_dir, tmp_path) -> None:
+    cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
+    cfg["limits"] = {"max_slew_v_per_s": 1e6}
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(cfg))
+    doc = export(run_dir, tmp_path / "x.csv", ramp_s=0.2)
+    assert doc["drive_limits"]["ok"] and doc["drive_limits"]["first_v"] == 0.0
