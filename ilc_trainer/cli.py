@@ -63,14 +63,11 @@ def _logger(config: Config, run_dir: Path, v_max: float) -> Any:
 
 
 def acceptance_line(doc: dict[str, Any]) -> str:
-    """The verdict: accepted, not accepted, or beyond the shaker's capacity (then the optimum's RMSE)."""
+    """The two verdicts in one line (:func:`shaker_env.capacity.verdicts`): the drive's bands, the reference's capacity."""
+    from shaker_env.capacity import verdicts
+
     cap = doc.get("capacity") if isinstance(doc.get("capacity"), dict) else None
-    if cap is not None and cap.get("beyond_capacity"):
-        lo, hi = cap["band_hz"]
-        return (f"beyond the shaker's capacity: even the optimum leaves {cap['optimum_rmse_n']:.3g} N RMS "
-                f"of {cap['reference_rms_n']:.3g} N (r = {cap['optimum_r']:.3f}), mostly in {lo:.3g}-{hi:.3g} Hz; "
-                "not accepted")
-    return f"accepted (r, e, c within the paper's bands): {'yes' if doc['accepted'] else 'NO'}"
+    return verdicts(doc, cap)["text"]
 
 
 def summary_table(doc: dict[str, Any], run_dir: Path, name: str) -> str:
@@ -130,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
         progress = not args.no_progress
         # A missing or bad reference file fails here, before any work; the trainer reuses it.
         reference = config.build_reference(progress=progress)
-        cap = capacity_warning(config, reference, v_max, progress=progress)
+        cap = capacity_warning(config, reference, progress=progress)  # the device's bound, as every method
         # Checked writable, owned and locked before any work; a fresh run never deletes what it did not write.
         with rundir.open_run(run_dir, method="ilc", config=config, overwrite=args.overwrite, resume=resume):
             hint.append(f"continue with: python -m ilc_trainer --resume {run_dir}")

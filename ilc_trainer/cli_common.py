@@ -99,7 +99,7 @@ def run_method_cli(
     method: str | Callable[[Config], str],
     run: Callable[[Config, Path], RunResult],
     summary: Callable[[RunResult, dict[str, Any], Path], str],
-    check_capacity: bool = False,
+    check_capacity: bool = True,
 ) -> int:
     """A baseline's whole CLI after parsing: config, run, write the run directory, print one line.
 
@@ -108,8 +108,10 @@ def run_method_cli(
         method: the method's name, or a function of the config giving it (names the run directory).
         run: ``run(config, run_dir) -> RunResult``.
         summary: the line to print from the result, its metrics document and the run directory.
-        check_capacity: solve the optimum first (:func:`shaker_env.capacity.capacity`); when the shaker
-            cannot follow the reference, say so on stderr, in ``metrics.json`` and in ``report.md``.
+        check_capacity: solve the optimum first (:func:`shaker_env.capacity.capacity`), as the trainer does:
+            ``metrics.json``, ``report.md`` and the printed summary then carry both verdicts (the drive's
+            bands, the reference's capacity; :func:`shaker_env.capacity.verdicts`), and stderr says when the
+            shaker cannot follow the reference.
     """
     from ilc_trainer import rundir
     from ilc_trainer.outputs import write_run
@@ -129,6 +131,7 @@ def run_method_cli(
                 result.extra["capacity"] = cap
             doc = write_run(result, config, run_dir, figures=config.output.figures)
         print(summary(result, doc, run_dir))
+        print(f"  {doc['verdict']['text']}")
         return 0
 
     return run_cli(_main)

@@ -1,6 +1,7 @@
 """PNG figures of a run (the paper's Figs. 13, 14, 16 and 18), written with matplotlib's Agg backend.
 
-- ``time_domain.png``: reference (as compared, offset included) and simulated force (Fig. 14);
+- ``time_domain.png``: reference (as compared, offset included) and simulated force (Fig. 14); for a lab
+  play the measured force and the play's prediction, titled with the play and its level;
 - ``convergence.png``: RMSE and OPR per iteration with their fitted straight lines (Fig. 16, Table 7),
   for methods that iterate;
 - ``spectrum.png``: single-sided magnitude spectra of reference and simulated force (Fig. 18);
@@ -32,6 +33,8 @@ class RunResult(Protocol):
     force_n: np.ndarray
     displacement_m: np.ndarray
     history: list[dict[str, Any]]
+    extra: dict[str, Any]
+    predicted_force_n: np.ndarray | None
 
     @property
     def reference(self) -> Any: ...  # noqa: D102
@@ -73,14 +76,30 @@ def _save(fig: Any, path: Path) -> Path:
     return path
 
 
+def _force_label(result: RunResult) -> str:
+    """``measured`` for a lab play's recording, else ``simulated``."""
+    return "measured" if result.extra.get("measured") else "simulated"
+
+
+def _title(result: RunResult) -> str:
+    """The run's name in a title: the method, or for a lab play its number and level."""
+    extra = result.extra
+    if extra.get("play") is not None:
+        return f"lab play {int(extra['play']):02d} at {100 * float(extra.get('level', 1.0)):.0f} % level"
+    return result.method
+
+
 def time_domain(result: RunResult, path: Path, tolerance_n: float = 10.0) -> Path:
-    """Fig. 14: reference (blue) and simulated force (red) over time."""
+    """Fig. 14: reference (blue) and simulated force (red) over time; a lab play: measured and predicted."""
     fig, ax = plt.subplots(figsize=(11, 3.8), constrained_layout=True)
     ax.plot(result.t_s, result.compared_reference_n, color=REFERENCE_COLOR, lw=0.8, label="reference")
-    ax.plot(result.t_s, result.force_n, color=SIMULATED_COLOR, lw=0.8, label="simulated")
+    ax.plot(result.t_s, result.force_n, color=SIMULATED_COLOR, lw=0.8, label=_force_label(result))
+    predicted = result.predicted_force_n
+    if predicted is not None:
+        ax.plot(result.t_s, predicted, color="tab:gray", lw=0.8, ls="--", label="predicted")
     m = result.metrics(tolerance_n)
     ax.set(xlabel="time (s)", ylabel="force (N)",
-           title=f"{result.method}: RMSE {m['rmse_n']:.2f} N, OPR {m['opr_pct']:.1f} %, "
+           title=f"{_title(result)}: RMSE {m['rmse_n']:.2f} N, OPR {m['opr_pct']:.1f} %, "
                  f"r {m['r']:.3f}, e {m['e']:.3f}, c {m['c']:.3f}")
     ax.legend(loc="upper right")
     ax.grid(alpha=0.3)
@@ -116,8 +135,9 @@ def spectrum(result: RunResult, path: Path, f_max_hz: float = 20.0) -> Path:
     band = (spec["freqs_hz"] > 0) & (spec["freqs_hz"] <= f_max_hz)
     fig, ax = plt.subplots(figsize=(11, 3.8), constrained_layout=True)
     ax.plot(spec["freqs_hz"][band], spec["reference_n"][band], color=REFERENCE_COLOR, lw=0.8, label="reference")
-    ax.plot(spec["freqs_hz"][band], spec["simulated_n"][band], color=SIMULATED_COLOR, lw=0.8, label="simulated")
-    ax.set(xlabel="frequency (Hz)", ylabel="amplitude (N)", title=f"{result.method}: magnitude spectra")
+    ax.plot(spec["freqs_hz"][band], spec["simulated_n"][band], color=SIMULATED_COLOR, lw=0.8,
+            label=_force_label(result))
+    ax.set(xlabel="frequency (Hz)", ylabel="amplitude (N)", title=f"{_title(result)}: magnitude spectra")
     ax.legend(loc="upper right")
     ax.grid(alpha=0.3)
     return _save(fig, path)
@@ -131,7 +151,7 @@ def displacement(result: RunResult, path: Path, stroke_m: float = 0.08) -> Path:
         ax.axhline(sign * 100 * stroke_m, color=SIMULATED_COLOR, lw=1.2, label="stroke limit" if sign > 0 else None)
     peak = float(np.max(np.abs(result.displacement_m)))
     ax.set(xlabel="time (s)", ylabel="displacement (cm)",
-           title=f"{result.method}: peak {100 * peak:.2f} cm of ±{100 * stroke_m:.1f} cm")
+           title=f"{_title(result)}: peak {100 * peak:.2f} cm of ±{100 * stroke_m:.1f} cm")
     ax.set_ylim(-125 * stroke_m, 125 * stroke_m)
     ax.legend(loc="upper right")
     ax.grid(alpha=0.3)

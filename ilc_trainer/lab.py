@@ -49,6 +49,7 @@ import numpy as np
 
 from ilc_trainer.config import Config, LabConfig, load_config
 from ilc_trainer.lab_network import NETWORK_DRIVE_NAME, NETWORK_PLAYS, learn_plant
+from ilc_trainer.outputs import play_verdict
 from shaker_env.identify import IdentificationError, fit_time_domain
 from shaker_env.io import atomic_write_bytes, atomic_write_csv, atomic_write_json, atomic_write_text, read_csv
 from shaker_env.limits import runout_samples, simulate_with_runout, voltage_limit_v
@@ -642,7 +643,8 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
         atomic_write_csv(d / NETWORK_DRIVE_NAME, {"t_s": np.arange(network_drives[0].size) / run.fs_hz,
                                                   "voltage_v": network_drives[0],
                                                   "model_only_voltage_v": network_drives[1]})
-    atomic_write_json(d / "measured.json", dict(metrics, refit=refit_info, network=network_info))
+    atomic_write_json(d / "measured.json", dict(metrics, refit=refit_info, network=network_info,
+                                                verdict=play_verdict(metrics, run.run_dir)))
     nxt = _write_play(run, k + 1, new_level, corr_step.drive_v, corr_step.force_n, corr_step.displacement_m,
                       {"source": f"correction of play {k}", "model": "refit" if refit_info.get("used") else "nominal",
                        "reasons": reasons, "qp_status": corr_step.status, "gain": gain})
@@ -666,17 +668,26 @@ def _padded(drive_v: np.ndarray, n_total: int) -> np.ndarray:
 
 def _write_play_run(run: LabRun, k: int, level: float, drive: np.ndarray, force: np.ndarray, disp: np.ndarray,
                     metrics: dict[str, Any]) -> None:
-    """The play as a run directory (same writer as every method's): config.yaml, metrics.json, CSVs, figures."""
-    from ilc_trainer.outputs import RunResult, write_run
+    """The play as a run directory (same writer as every method's): config.yaml, metrics.json, CSVs, figures.
+
+    Its figures show the measured force beside the play's prediction (``predicted.csv``); its metrics carry
+    the run's capacity verdict, so both verdicts read as in every method's run.
+    """
+    from ilc_trainer.outputs import RunResult, run_capacity, write_run
     from shaker_env.references import Reference
 
     ref = Reference(level * run.reference_n, run.fs_hz)
     offset = level * run.offset_n + metrics["offset_n"]
     row = {"iteration": k, "rmse_n": metrics["rmse_n"], "opr_pct": metrics["opr_pct"], "offset_n": offset,
            "wall_s": 0.0}
+    extra: dict[str, Any] = {"play": k, "level": level, "measured": True}
+    cap = run_capacity(run.run_dir)
+    if cap is not None:
+        extra["capacity"] = cap
+    predicted = np.asarray(read_csv(run.play_dir(k) / "predicted.csv")["force_n"], dtype=float)[:drive.size]
     result = RunResult(method="lab", reference=ref, offset_n=offset, drive_v=drive, force_n=force,
-                       displacement_m=disp, history=[row], best_iteration=k,
-                       extra={"play": k, "level": level, "measured": True})
+                       displacement_m=disp, history=[row], best_iteration=k, extra=extra,
+                       predicted_force_n=predicted if predicted.size == drive.size else None)
     write_run(result, run.config, run.play_dir(k), figures=run.config.output.figures)
 
 
@@ -754,15 +765,25 @@ def _plot_rmse(run: LabRun, rows: list[dict[str, Any]]) -> None:
 
     from shaker_env.io import atomic_write_png
 
+    from matplotlib.ticker import MaxNLocator
+
     done = [r for r in rows if r["rmse_n"] is not None]
-    fig, ax = plt.subplots(figsize=(6, 3.5))
+    fig, ax = plt.subplots(figsize=(6.5, 4), constrained_layout=True)  # constrained: no label clipped
     ax.plot([r["play"] for r in done], [r["rmse_full_level_n"] for r in done], "o-", label="measured, scaled to 100 %")
     ax.plot([r["play"] for r in done], [r["rmse_n"] for r in done], "s--", label="measured at the play's level")
-    ax.set_xlabel("play")
+    # The floor: the current model's optimum (and the plant's, when simulated), where the rows carry it.
+    for key, label, style in (("model_optimum_rmse_n", "optimum of the current model", "k-."),
+                              ("plant_optimum_rmse_n", "optimum of the plant", "g:")):
+        points = [(r["play"], r[key]) for r in done if r.get(key) is not None]
+        if points:
+            latest = points[-1][1]
+            ax.axhline(latest, color=style[0], ls=style[1:], lw=1.2, label=f"{label}: {latest:.3g} N")
+    ax.set_xlabel("play number (each measured DAQ recording)")
+    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel("RMSE (N)")
     ax.set_title(f"{run.config.name}: lab loop")
     ax.grid(alpha=0.3)
-    ax.legend()
+    ax.legend(fontsize="small")
     atomic_write_png(run.lab_dir / "rmse_per_play.png", fig)
     plt.close(fig)
 

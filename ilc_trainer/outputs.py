@@ -15,6 +15,7 @@ import numpy as np
 import yaml
 
 from shaker_env.io import atomic_write_csv, atomic_write_json, atomic_write_text, read_csv
+from shaker_env.capacity import verdicts
 from shaker_env.limits import Runout
 from shaker_env.metrics import evaluate, scalar_metrics
 from shaker_env.references import Reference
@@ -39,6 +40,8 @@ class RunResult:
         runout: the free response after the drive ends and the DAQ holds 0 V
             (:func:`shaker_env.limits.make_safe`); every method sets it, so ``metrics.json`` says what
             stopping the drive file at its end does.
+        predicted_force_n: what the force was predicted to be (a lab play: ``force_n`` is then the
+            measurement, ``extra["measured"]`` is true), N; drawn beside it in ``time_domain.png``.
     """
 
     method: str
@@ -52,6 +55,7 @@ class RunResult:
     best_iteration: int = 0
     extra: dict[str, Any] = field(default_factory=dict)
     runout: Runout | None = None
+    predicted_force_n: np.ndarray | None = None
 
     @property
     def compared_reference_n(self) -> np.ndarray:
@@ -93,8 +97,26 @@ def metrics_document(result: RunResult, tolerance_n: float = 10.0) -> dict[str, 
         tolerance_n=float(tolerance_n),
     )
     doc.update(result.extra)
+    # the two verdicts (the drive's bands, the reference's capacity), the same for every method
+    doc["verdict"] = verdicts(doc, doc.get("capacity") if isinstance(doc.get("capacity"), dict) else None)
     doc["history"] = result.history
     return doc
+
+
+def run_capacity(run_dir: str | Path) -> dict[str, Any] | None:
+    """The capacity verdict a run directory's ``metrics.json`` holds (``capacity``), or None."""
+    import json
+
+    try:
+        cap = json.loads((Path(run_dir) / "metrics.json").read_text()).get("capacity")
+    except (OSError, ValueError, AttributeError):
+        return None
+    return cap if isinstance(cap, dict) else None
+
+
+def play_verdict(metrics: dict[str, Any], run_dir: str | Path) -> dict[str, Any]:
+    """The two verdicts of a lab play (for its ``measured.json``): its measured metrics' bands and the run's capacity."""
+    return verdicts(metrics, run_capacity(run_dir))
 
 
 def write_run(result: RunResult, config: Any, run_dir: str | Path, figures: bool = True) -> dict[str, Any]:

@@ -116,13 +116,20 @@ def metrics_table(metrics: dict[str, Any], stroke_m: float | None = None) -> lis
                      f"{_verdict(band_check(metrics, key))} |")
     accepted = _accepted(metrics)
     cap = metrics.get("capacity") if isinstance(metrics.get("capacity"), dict) else None
-    if cap is not None and cap.get("beyond_capacity"):
+    # The two verdicts, as every method reports them (shaker_env.capacity.verdicts): this drive's bands,
+    # and whether the reference is within the shaker's capacity at all.
+    lines.append(f"| **accepted**: this drive's r, e and c all within their bands | {_verdict(accepted)} | | |")
+    if cap is not None:
         lo, hi = (cap.get("band_hz") or [math.nan, math.nan])[:2]
-        lines.append(f"| **beyond the shaker's capacity** (the optimum leaves {_fmt(cap.get('optimum_rmse_n'), '.3g', 'N')}"
-                     f" RMS of {_fmt(cap.get('reference_rms_n'), '.3g', 'N')}, r = {_fmt(cap.get('optimum_r'))}, mostly in {_fmt(lo, '.3g')}-{_fmt(hi, '.3g')} Hz)"
-                     f" | {_verdict(False)} | | |")
+        beyond = bool(cap.get("beyond_capacity"))
+        floor = (f"the optimum leaves {_fmt(cap.get('optimum_rmse_n'), '.3g', 'N')} RMS of "
+                 f"{_fmt(cap.get('reference_rms_n'), '.3g', 'N')}, r = {_fmt(cap.get('optimum_r'))}"
+                 + (f", mostly in {_fmt(lo, '.3g')}-{_fmt(hi, '.3g')} Hz" if beyond else ""))
+        lines.append(f"| **within the shaker's capacity**: the reference, even for the best possible drive ({floor})"
+                     f" | {'**no: beyond it**' if beyond else 'yes'} | | |")
     else:
-        lines.append(f"| **accepted** (r, e and c all within their bands) | {_verdict(accepted)} | | |")
+        lines.append("| **within the shaker's capacity**: the reference, even for the best possible drive | "
+                     "not checked | | |")
     lines.append(f"| spectral error (relative, in band) | {_fmt(metrics.get('spectral_error'))} | | |")
     peak_disp = _number(metrics.get("peak_displacement_m"))
     disp = _fmt(None if peak_disp is None else 1e3 * peak_disp, ".2f", "mm")
@@ -172,6 +179,9 @@ def _run_section(run_dir: Path, base_dir: Path, heading: str) -> list[str]:
             lines += [f"> **Beyond the shaker's capacity.** {text[:1].upper()}{text[1:]}.", ""]
         except (KeyError, TypeError, ValueError):
             lines += ["> **Beyond the shaker's capacity** (even the constrained optimum is not accepted).", ""]
+        if _accepted(metrics):
+            lines += ["> This drive is still *accepted* by the paper's bands: they compare the signals' energy and "
+                      "shape, not the error left; the two verdicts answer different questions.", ""]
     stroke_m = _number(metrics.get("stroke_m")) or _stroke_m(run_dir)
     lines += metrics_table(metrics, stroke_m)
     lines.append("")

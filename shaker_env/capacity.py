@@ -147,4 +147,57 @@ def message(cap: dict[str, Any]) -> str:
                        + (f" and above the {tol:g} N tolerance" if tol is not None else ""))
     return (f"beyond the shaker's capacity: {achievable}, {' and '.join(reasons)}; "
             f"{100 * cap['band_share']:.0f} % of what it cannot follow lies in {lo:.3g}-{hi:.3g} Hz "
-            "(too slow or too strong for the stroke and voltage there); no drive will be accepted")
+            "(too slow or too strong for the stroke and voltage there); no drive can come closer than the optimum")
+
+
+#: what each of the two verdicts answers (they are different questions, reported side by side)
+ACCEPTED_MEANS = "r, e and c of this drive within the paper's bands (Section 5.1.1): energy, error over peak, shape"
+CAPACITY_MEANS = ("whether even the constrained optimum (the best drive the shaker can play) replicates the "
+                  "reference: the paper's bands and an error within 10 % of its RMS or the tolerance")
+
+
+def verdicts(metrics: dict[str, Any], cap: dict[str, Any] | None) -> dict[str, Any]:
+    """The two verdicts, computed and worded one way for every method (summary, ``report.md``, ``measured.json``).
+
+    ``accepted`` is about *this drive* (the paper's r, e, c bands, :func:`shaker_env.metrics.accepted`);
+    the capacity verdict is about *the reference* (can the optimum replicate it? :func:`capacity`). A drive
+    can be accepted by the bands while the reference is beyond the shaker: the bands compare the signals'
+    energy and shape, not the error left, so the wording names each verdict's subject.
+
+    Args:
+        metrics: the drive's metrics (``r``, ``e``, ``c``; ``accepted`` when present).
+        cap: :func:`capacity`'s dict for the reference, or None (not checked).
+
+    Returns:
+        JSON-ready: ``accepted`` (bool), ``failed_bands`` (the bands missed), ``beyond_capacity`` (bool, or
+        None when not checked), ``optimum_rmse_n`` (or None), ``accepted_means``, ``capacity_means`` and
+        ``text``, the one line every method prints.
+    """
+    from shaker_env.metrics import accepted as bands_accepted
+
+    failed = [k for k, (op, limit) in ACCEPTANCE.items()
+              if k in metrics and not (metrics[k] <= limit if op == "<=" else metrics[k] >= limit)]
+    ok = bool(metrics["accepted"]) if isinstance(metrics.get("accepted"), bool) else bands_accepted(metrics)
+    beyond = None if not isinstance(cap, dict) else bool(cap.get("beyond_capacity"))
+    drive = ("accepted: yes (this drive's r, e and c are within the paper's bands)" if ok else
+             "accepted: no (this drive is outside the paper's band(s) "
+             + ", ".join(f"{k} {ACCEPTANCE[k][0]} {ACCEPTANCE[k][1]:g}" for k in failed) + ")")
+    if beyond is None:
+        ref = "capacity: not checked"
+    else:
+        rms = cap.get("reference_rms_n", float("nan"))
+        floor = (f"the optimum leaves {cap['optimum_rmse_n']:.3g} N RMS of its {rms:.3g} N"
+                 f" ({100 * cap['optimum_rmse_n'] / rms:.1f} %)" if rms and rms > 0 else
+                 f"the optimum leaves {cap['optimum_rmse_n']:.3g} N RMS")
+        if beyond:
+            lo, hi = cap.get("band_hz", [float("nan")] * 2)[:2]
+            ref = (f"capacity: the reference is beyond the shaker's capacity (even {floor}, mostly in "
+                   f"{lo:.3g}-{hi:.3g} Hz)")
+            if ok:
+                ref += ("; the bands compare energy and shape, not the error left, so an accepted drive "
+                        "is still no replication of it")
+        else:
+            ref = f"capacity: the reference is within the shaker's capacity ({floor})"
+    return {"accepted": ok, "failed_bands": failed, "beyond_capacity": beyond,
+            "optimum_rmse_n": None if beyond is None else float(cap["optimum_rmse_n"]),
+            "accepted_means": ACCEPTED_MEANS, "capacity_means": CAPACITY_MEANS, "text": f"{drive}; {ref}"}
