@@ -762,10 +762,9 @@ def _plot_rmse(run: LabRun, rows: list[dict[str, Any]]) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     from shaker_env.io import atomic_write_png
-
-    from matplotlib.ticker import MaxNLocator
 
     done = [r for r in rows if r["rmse_n"] is not None]
     fig, ax = plt.subplots(figsize=(6.5, 4), constrained_layout=True)  # constrained: no label clipped

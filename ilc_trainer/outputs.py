@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 import yaml
 
-from shaker_env.io import atomic_write_csv, atomic_write_json, atomic_write_text, read_csv
 from shaker_env.capacity import verdicts
+from shaker_env.io import atomic_write_csv, atomic_write_json, atomic_write_text, read_csv
 from shaker_env.limits import Runout
 from shaker_env.metrics import evaluate, scalar_metrics
 from shaker_env.references import Reference

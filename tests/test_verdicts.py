@@ -2,7 +2,6 @@
 method, its report and each lab play's files; and the plots a lab reads."""
 
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
