@@ -74,6 +74,7 @@ def simulate(args: argparse.Namespace) -> int:
     """``lab simulate``: the method's run into ``--out`` (kept if already there), then the loop."""
     from baselines import registry
     from ilc_trainer import rundir
+    from ilc_trainer.cli_common import capacity_warning
     from ilc_trainer.outputs import write_run
 
     if not 1 <= args.plays <= lab.MAX_PLAYS - 1:
@@ -90,6 +91,9 @@ def simulate(args: argparse.Namespace) -> int:
                 result = algorithm.run(config, run_dir=out)
             else:
                 result = registry.run(args.method, config)
+            cap = capacity_warning(config, config.build_reference(), progress=not args.no_progress)
+            if cap is not None:  # the capacity verdict, as every method's CLI writes it (the plays read it)
+                result.extra["capacity"] = cap
             write_run(result, config, out, figures=config.output.figures)
         print(f"{args.method}: RMSE {result.metrics(config.tolerance_n)['rmse_n']:.3f} N on the model -> {out}")
     rows = lab.simulate(out, plant, args.plays, level=args.level, progress=not args.no_progress)
