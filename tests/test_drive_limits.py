@@ -124,3 +124,20 @@ def test_optimal_and_trainer_runs_write_drives_within_the_limits(tmp_path) -> No
         _holds(drive, limits)
         doc = json.loads((out / "metrics.json").read_text())
         assert doc["drive_limits"]["ok"] and doc["drive_limits"]["limits"] == limits.to_dict()
+
+
+def test_the_lab_loops_drives_keep_the_limits(tmp_path) -> None:
+    """Through the files: a run made with limits, two plays on a 5 % plant; every drive handed out keeps them."""
+    from conftest import finished_run
+
+    from ilc_trainer import lab
+
+    limits = DriveLimits(200.0, 30.0)
+    config = {"name": "lablimits", "seed": 1,
+              "reference": {"synthetic": "walking", "pace_hz": 2.0, "duration_s": 3.0, "seed": 5, "pad_samples": 500},
+              "robust": {"mismatch_pct": 0.0}, "limits": limits.to_dict(), "output": {"rerun": "off", "figures": False}}
+    run_dir = finished_run(tmp_path, config)
+    plant = load_config(run_dir / "config.yaml").build_plant({"mismatch_pct": 5, "seed": 3})
+    lab.simulate(run_dir, plant, 2, progress=False)
+    for k in (1, 2, 3):
+        _holds(np.asarray(read_csv(run_dir / "lab" / f"play{k:02d}" / "drive.csv")["voltage_v"]), limits)
