@@ -98,6 +98,14 @@ def _accepted(metrics: dict[str, Any]) -> bool | None:
     return None if None in checks else all(checks)
 
 
+def _capacity_cell(metrics: dict[str, Any]) -> str:
+    """The capacity verdict of a run's reference for a table: yes, **no: beyond it**, or not checked."""
+    cap = metrics.get("capacity")
+    if not isinstance(cap, dict) or "beyond_capacity" not in cap:
+        return "not checked"
+    return "**no: beyond it**" if cap["beyond_capacity"] else "yes"
+
+
 def _iterations(metrics: dict[str, Any]) -> int | None:
     history = metrics.get("history")
     return len(history) if isinstance(history, list) and history else None
@@ -126,10 +134,10 @@ def metrics_table(metrics: dict[str, Any], stroke_m: float | None = None) -> lis
                  f"{_fmt(cap.get('reference_rms_n'), '.3g', 'N')}, r = {_fmt(cap.get('optimum_r'))}"
                  + (f", mostly in {_fmt(lo, '.3g')}-{_fmt(hi, '.3g')} Hz" if beyond else ""))
         lines.append(f"| **within the shaker's capacity**: the reference, even for the best possible drive ({floor})"
-                     f" | {'**no: beyond it**' if beyond else 'yes'} | | |")
+                     f" | {_capacity_cell(metrics)} | | |")
     else:
-        lines.append("| **within the shaker's capacity**: the reference, even for the best possible drive | "
-                     "not checked | | |")
+        lines.append(f"| **within the shaker's capacity**: the reference, even for the best possible drive | "
+                     f"{_capacity_cell(metrics)} | | |")
     lines.append(f"| spectral error (relative, in band) | {_fmt(metrics.get('spectral_error'))} | | |")
     peak_disp = _number(metrics.get("peak_displacement_m"))
     disp = _fmt(None if peak_disp is None else 1e3 * peak_disp, ".2f", "mm")
@@ -233,8 +241,8 @@ def write_comparison_report(run_dirs: Sequence[str | Path], out_path: str | Path
     base_dir = out_path.parent
     runs = [Path(d) for d in run_dirs]
     all_metrics = [read_metrics(d) for d in runs]
-    header = ["run", "method", "RMSE (N)", "OPR (%)", *ACCEPTANCE, "accepted", "peak disp. (mm)",
-              "peak V", "iterations", "wall (s)"]
+    header = ["run", "method", "RMSE (N)", "OPR (%)", *ACCEPTANCE, "accepted", "reference within capacity",
+              "peak disp. (mm)", "peak V", "iterations", "wall (s)"]
     bands = ", ".join(f"{k} {_band_text(k)}" for k in ACCEPTANCE)
     lines = [f"# {title}", "", f"Acceptance bands (Section 5.1.1 of the paper): {bands}.", "",
              "| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
@@ -244,7 +252,7 @@ def write_comparison_report(run_dirs: Sequence[str | Path], out_path: str | Path
         cells = [f"[{_run_label(run_dir, base_dir)}](#{anchor})", str(m.get("method", "?")),
                  _fmt(m.get("rmse_n"), ".4g"), _fmt(m.get("opr_pct"), ".2f"),
                  *[f"{_fmt(m.get(k), '.3f')}{'' if band_check(m, k) is not False else ' ✗'}" for k in ACCEPTANCE],
-                 _verdict(_accepted(m)), _fmt(None if peak is None else 1e3 * peak, ".2f"),
+                 _verdict(_accepted(m)), _capacity_cell(m), _fmt(None if peak is None else 1e3 * peak, ".2f"),
                  _fmt(m.get("peak_voltage_v"), ".3f"), str(_iterations(m) or "n/a"), _fmt(m.get("wall_s"), ".1f")]
         lines.append("| " + " | ".join(cells) + " |")
     lines.append("")
