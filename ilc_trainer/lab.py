@@ -49,7 +49,6 @@ import numpy as np
 
 from ilc_trainer.config import Config, LabConfig, load_config
 from ilc_trainer.lab_network import NETWORK_DRIVE_NAME, NETWORK_PLAYS, learn_plant
-from ilc_trainer.outputs import play_verdict
 from shaker_env.identify import IdentificationError, fit_time_domain
 from shaker_env.io import atomic_write_bytes, atomic_write_csv, atomic_write_json, atomic_write_text, read_csv
 from shaker_env.limits import runout_samples, simulate_with_runout, voltage_limit_v
@@ -643,6 +642,8 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
         atomic_write_csv(d / NETWORK_DRIVE_NAME, {"t_s": np.arange(network_drives[0].size) / run.fs_hz,
                                                   "voltage_v": network_drives[0],
                                                   "model_only_voltage_v": network_drives[1]})
+    from ilc_trainer.outputs import play_verdict  # the two verdicts, worded as every method's
+
     atomic_write_json(d / "measured.json", dict(metrics, refit=refit_info, network=network_info,
                                                 verdict=play_verdict(metrics, run.run_dir)))
     nxt = _write_play(run, k + 1, new_level, corr_step.drive_v, corr_step.force_n, corr_step.displacement_m,
