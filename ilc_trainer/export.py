@@ -272,9 +272,12 @@ def export(run_dir: str | Path, out: str | Path, *, play: int | None = None, fmt
                           "ramps would cut into the force; use a shorter ramp or pad the reference more")
     ramp = int(round(ramp_s * fs))
     faded = fade(drive, ramp)
+    v_max = voltage_limit_v(model, config.lab.v_max if play is not None else None)
+    source_peak_v = float(np.max(np.abs(faded)))
+    if source_peak_v > v_max * (1 + 1e-12):  # the drive itself, before any resampling (which clips)
+        raise ExportError(f"{source}: the drive reaches {source_peak_v:.4f} V, beyond {v_max:g} V: not exported")
     rate = float(fs if rate_hz is None else rate_hz)
     data_v, resampling = resample(faded, fs, rate)
-    v_max = voltage_limit_v(model, config.lab.v_max if play is not None else None)
     if rate != fs:
         # The interpolation filter overshoots a drive that sits on the bound (Gibbs): the file is clipped
         # to the bound, and checked as clipped.
@@ -283,8 +286,6 @@ def export(run_dir: str | Path, out: str | Path, *, play: int | None = None, fmt
                           overshoot_v=float(max(0.0, np.max(np.abs(data_v)) - v_max)))
         data_v = np.clip(data_v, -v_max, v_max)
     peak_v = float(np.max(np.abs(data_v)))
-    if peak_v > v_max * (1 + 1e-12):
-        raise ExportError(f"{source}: the drive reaches {peak_v:.4f} V, beyond {v_max:g} V: not exported")
     stroke = model.params.stroke_m
     # The file as played: at its own rate, on the model discretised there (a resampled file is checked as it is).
     at_rate = model if rate == fs else type(model)(model.params, fs_hz=rate, stroke_mode="ignore")

@@ -171,3 +171,18 @@ def test_a_config_with_limits_records_the_check(run_dir, tmp_path) -> None:
     (run_dir / "config.yaml").write_text(yaml.safe_dump(cfg))
     doc = export(run_dir, tmp_path / "x.csv", ramp_s=0.2)
     assert doc["drive_limits"]["ok"] and doc["drive_limits"]["first_v"] == 0.0
+
+
+def test_a_sample_beyond_the_voltage_is_never_written(run_dir, tmp_path) -> None:
+    """One 6 V sample in the middle (the stroke barely notices it): refused by the voltage check itself."""
+    data = read_csv(run_dir / "drive.csv")
+    volts = np.asarray(data["voltage_v"], dtype=float).copy()
+    volts[volts.size // 2] = 6.0
+    from shaker_env.io import atomic_write_csv
+
+    atomic_write_csv(run_dir / "drive.csv", {"t_s": np.asarray(data["t_s"]), "voltage_v": volts})
+    for fmt, rate in (("csv", None), ("wav", 48000.0)):
+        out = tmp_path / f"x.{fmt}"
+        with pytest.raises(ExportError, match=r"beyond 5 V: not exported|reaches 6"):
+            export(run_dir, out, ramp_s=0.2, rate_hz=rate)
+        assert not out.exists() and not Path(str(out) + ".json").exists()
