@@ -12,7 +12,8 @@ the drive and its run-out within the stroke, on the model and on every corner of
 (``robust.mismatch_pct`` and the shaker file's ``uncertainty:``); a lab play is checked on its own prediction
 from the measured state (the loop's, which knows the plant better than the region does). A drive that fails is not written:
 there is no option to force it. Beside the file goes ``FILE.json``: sampling rate, units, the model it was
-made and checked with (a lab play's ``playNN/model.json`` when the loop wrote one, e.g. the refit), the
+made and checked with (a lab play's ``playNN/model.json`` when the loop wrote one, else the refit in the
+previous play's ``measured.json`` when the play was made with it), the
 limits and how many corners were checked, the predicted peaks, the predicted RMSE of the ramped file and
 the file's SHA-256. ``drive.csv`` itself is not changed.
 
@@ -195,20 +196,40 @@ def _check_outputs(out: Path, sidecar: Path, overwrite: bool) -> None:
         raise ExportError(f"{existing[0]}: exists (an earlier export); pass --overwrite to replace it")
 
 
-def _play_model(play_dir: Path, config: Any) -> tuple[Any, str]:
-    """The model a lab play's drive was made with: ``playNN/model.json`` when the loop wrote one, else the run's."""
+def _play_model(play_dir: Path, config: Any, play: int) -> tuple[Any, str]:
+    """The model a lab play's drive was made with, and where it was read.
+
+    ``playNN/model.json`` (``{"params": {...}}`` or the parameters themselves) when the loop wrote one;
+    else, for a play the loop corrected with its refit (``play.json``'s ``model: refit``), the refit the
+    previous play's ``measured.json`` holds; else the run's model.
+    """
     from shaker_env.model import ShakerModel
     from shaker_env.params import ShakerParams
 
+    def model_of(params: Any, where: Path) -> Any:
+        try:
+            p = ShakerParams.from_dict(params.get("params", params) if isinstance(params, dict) else params,
+                                       source=str(where))
+        except ValueError as exc:
+            raise ExportError(f"{where}: not the play's model ({exc})") from None
+        return ShakerModel(p, fs_hz=config.reference.fs_hz, stroke_mode="ignore")
+
+    def read(path: Path) -> Any:
+        try:
+            return json.loads(path.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise ExportError(f"{path}: cannot be read ({exc})") from None
+
     path = play_dir / "model.json"
-    if not path.is_file():
-        return config.build_model(stroke_mode="ignore"), "the run's model (config.yaml; no playNN/model.json)"
-    try:
-        doc = json.loads(path.read_text())
-        params = ShakerParams.from_dict(doc.get("params", doc) if isinstance(doc, dict) else doc, source=str(path))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, ValueError) as exc:
-        raise ExportError(f"{path}: not the play's model ({exc})") from None
-    return ShakerModel(params, fs_hz=config.reference.fs_hz, stroke_mode="ignore"), str(path.resolve())
+    if path.is_file():
+        return model_of(read(path), path), str(path.resolve())
+    info = read(play_dir / "play.json") if (play_dir / "play.json").is_file() else {}
+    previous = play_dir.parent / f"play{play - 1:02d}" / "measured.json"
+    if isinstance(info, dict) and info.get("model") == "refit" and previous.is_file():
+        refit = read(previous).get("refit", {})
+        if isinstance(refit, dict) and refit.get("used") and isinstance(refit.get("params"), dict):
+            return model_of(refit["params"], previous), f"{previous.resolve()} (the refit play {play} was made with)"
+    return config.build_model(stroke_mode="ignore"), "the run's model (config.yaml)"
 
 
 def _peak(model: Any, drive_v: np.ndarray) -> float:
@@ -264,7 +285,7 @@ def export(run_dir: str | Path, out: str | Path, *, play: int | None = None, fmt
     if play is None:
         model, model_source = config.build_model(stroke_mode="ignore"), "the run's model (config.yaml)"
     else:
-        model, model_source = _play_model(source.parent, config)
+        model, model_source = _play_model(source.parent, config, play)
     fs = model.fs_hz
     pad = int(config.reference.pad_samples)
     if ramp_s > max(pad, 0) / fs:  # compared before multiplying: a huge --ramp-s is no overflow

@@ -13,6 +13,7 @@ import yaml
 from conftest import finished_run as make_run
 
 from ilc_trainer import lab
+from ilc_trainer.config import load_config
 from ilc_trainer.export import (
     AC_COUPLING_CUTOFF_HZ,
     ExportError,
@@ -186,3 +187,15 @@ def test_a_sample_beyond_the_voltage_is_never_written(run_dir, tmp_path) -> None
         with pytest.raises(ExportError, match=r"beyond 5 V: not exported|reaches 6"):
             export(run_dir, out, ramp_s=0.2, rate_hz=rate)
         assert not out.exists() and not Path(str(out) + ".json").exists()
+
+
+def test_a_refit_plays_export_names_the_refit_model(run_dir, tmp_path) -> None:
+    """Without playNN/model.json the refit the loop made the play with (the previous play's measured.json)."""
+    plant = load_config(run_dir / "config.yaml").build_plant({"mismatch_pct": 5, "seed": 4, "latency_s": 0.005})
+    lab.simulate(run_dir, plant, 2, progress=False)
+    info = json.loads((run_dir / "lab" / "play03" / "play.json").read_text())
+    refit = json.loads((run_dir / "lab" / "play02" / "measured.json").read_text())["refit"]
+    assert info["model"] == "refit" and refit["used"]  # the case this test is about
+    doc = export(run_dir, tmp_path / "p3.csv", play=3, ramp_s=0.2)
+    assert "play02" in doc["model"]["source"] and doc["model"]["params"] == refit["params"]
+    assert doc["model"]["params"]["latency_s"] > 0.002
