@@ -119,13 +119,13 @@ def test_rl_baselines_table_matches_its_results_file(prefix: str, algo: str) -> 
 
 def test_drive_limits_table_matches_its_results_file() -> None:
     """The smooth-drives table (``scripts/drive_limits_cost.py`` -> ``docs/drive_limits_cost.json``)."""
-    rows = {(r["experiment"], r["limits"]): r for r in _json("docs/drive_limits_cost.json")["rows"]}
+    rows = {(r["experiment"], r["method"], r["limits"]): r for r in _json("docs/drive_limits_cost.json")["rows"]}
     quoted = [line for line in README.splitlines()
-              if re.match(r"\| exp1[13] \| (none|slew|band)", line)]
+              if re.match(r"\| exp1[13] \| (optimal|ilc) \| (none|slew|band)", line)]
     assert len(quoted) >= 6
     for line in quoted:
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        r = rows[(cells[0], cells[1])]
-        assert _agrees(_quoted(cells[2]), r["rmse_n"]), line
-        assert _agrees(_quoted(cells[3].lstrip("x")), r["rmse_ratio"]), line
-        assert _agrees(_quoted(cells[4]), r["drive_max_slew_v_per_s"]), line
+        r = rows[(cells[0], cells[1], cells[2])]
+        assert _agrees(_quoted(cells[3]), r["rmse_n"]), line
+        assert _agrees(_quoted(cells[4].lstrip("x")), r["rmse_ratio"]), line
+        assert _agrees(_quoted(cells[5]), r["drive_max_slew_v_per_s"]), line
