@@ -100,7 +100,7 @@ def run_method_cli(
     method: str | Callable[[Config], str],
     run: Callable[[Config, Path], RunResult],
     summary: Callable[[RunResult, dict[str, Any], Path], str],
-    check_capacity: bool = False,
+    check_capacity: bool = True,
 ) -> int:
     """A baseline's whole CLI after parsing: config, run, write the run directory, print one line.
 
@@ -109,8 +109,10 @@ def run_method_cli(
         method: the method's name, or a function of the config giving it (names the run directory).
         run: ``run(config, run_dir) -> RunResult``.
         summary: the line to print from the result, its metrics document and the run directory.
-        check_capacity: solve the optimum first (:func:`shaker_env.capacity.capacity`); when the shaker
-            cannot follow the reference, say so on stderr, in ``metrics.json`` and in ``report.md``.
+        check_capacity: solve the optimum first (:func:`shaker_env.capacity.capacity`), as the trainer does:
+            ``metrics.json``, ``report.md`` and the printed summary then carry both verdicts (the drive's
+            bands, the reference's capacity; :func:`shaker_env.capacity.verdicts`), and stderr says when the
+            shaker cannot follow the reference.
     """
     from ilc_trainer import rundir
     from ilc_trainer.outputs import write_run
@@ -128,8 +130,17 @@ def run_method_cli(
             result = run(config, run_dir)
             if cap is not None:
                 result.extra["capacity"] = cap
+            limits = config.drive_limits()
+            if limits.active and "drive_limits" not in result.extra:  # a method that does not enforce them
+                from shaker_env.drive_limits import check_drive
+
+                result.extra["drive_limits"] = check_drive(result.drive_v, reference.fs_hz, limits, raise_error=False)
+                if not result.extra["drive_limits"]["ok"]:
+                    print(f"warning: {name} does not enforce limits: (only the optimum, the trainer and the lab "
+                          "step do): its drive breaks them (metrics.json: drive_limits)", file=sys.stderr)
             doc = write_run(result, config, run_dir, figures=config.output.figures)
         print(summary(result, doc, run_dir))
+        print(f"  {doc['verdict']['text']}")
         return 0
 
     return run_cli(_main)
