@@ -199,9 +199,8 @@ def _check_outputs(out: Path, sidecar: Path, overwrite: bool) -> None:
 def _play_model(play_dir: Path, config: Any, play: int) -> tuple[Any, str]:
     """The model a lab play's drive was made with, and where it was read.
 
-    ``playNN/model.json`` (``{"params": {...}}`` or the parameters themselves) when the loop wrote one;
-    else, for a play the loop corrected with its refit (``play.json``'s ``model: refit``), the refit the
-    previous play's ``measured.json`` holds; else the run's model.
+    ``playNN/model.json`` (``{"params": {...}}`` or the parameters themselves), which the loop writes with
+    every play (the refit one where the loop used it).
     """
     from shaker_env.model import ShakerModel
     from shaker_env.params import ShakerParams
@@ -221,15 +220,10 @@ def _play_model(play_dir: Path, config: Any, play: int) -> tuple[Any, str]:
             raise ExportError(f"{path}: cannot be read ({exc})") from None
 
     path = play_dir / "model.json"
-    if path.is_file():
-        return model_of(read(path), path), str(path.resolve())
-    info = read(play_dir / "play.json") if (play_dir / "play.json").is_file() else {}
-    previous = play_dir.parent / f"play{play - 1:02d}" / "measured.json"
-    if isinstance(info, dict) and info.get("model") == "refit" and previous.is_file():
-        refit = read(previous).get("refit", {})
-        if isinstance(refit, dict) and refit.get("used") and isinstance(refit.get("params"), dict):
-            return model_of(refit["params"], previous), f"{previous.resolve()} (the refit play {play} was made with)"
-    return config.build_model(stroke_mode="ignore"), "the run's model (config.yaml)"
+    if not path.is_file():  # the loop writes it with every play: without it the play cannot be checked
+        raise ExportError(f"{path}: missing: play {play} was not written by this version of the lab loop, so "
+                          "its check cannot be repeated; not exported")
+    return model_of(read(path), path), str(path.resolve())
 
 
 def _peak(model: Any, drive_v: np.ndarray) -> float:

@@ -544,7 +544,7 @@ def check_play_file(run_dir: str | Path, k: int, drive_v: np.ndarray) -> checks.
         raise LabError(f"{d}: the play's model or measured state cannot be read ({exc}); it cannot be checked") from None
     level = float(info["level"])
     check = run.check_drive(model, np.asarray(drive_v) / level, level, base_drive, base_disp)
-    why = checks.passes(check, run.v_max_v)
+    why = checks.passes(check, run.v_max_v, exported=True)
     if why:
         raise LabError(f"play {k}: {why}")
     return check

@@ -405,10 +405,19 @@ def safe_level(check: DriveCheck, level: float, v_max_v: float) -> float:
     return out
 
 
-def passes(check: DriveCheck, v_max_v: float) -> str | None:
-    """Why the checked drive fails (``None``: it passes)."""
+def passes(check: DriveCheck, v_max_v: float, exported: bool = False) -> str | None:
+    """Why the checked drive fails (``None``: it passes).
+
+    The loop writes a play within the planned stroke on its model and 0.999 of the stroke on the corners;
+    an ``exported`` file (the play with its ramps) may use the rest, up to the stroke on every model.
+    """
     if check.peak_voltage_v > v_max_v * (1 + 1e-9):
         return f"the drive would reach {check.peak_voltage_v:.4g} V (bound {v_max_v:g} V)"
+    if exported:
+        name, worst = check.worst
+        if worst > check.stroke_m:
+            return f"the drive is predicted to reach {100 * worst:.2f} cm on {name} (stroke {100 * check.stroke_m:g} cm)"
+        return None
     if check.peaks_m["model"] > check.limit_m * (1 + CHECK_TOLERANCE):
         return (f"the drive is predicted to reach {100 * check.peaks_m['model']:.2f} cm on the loop's model "
                 f"(planned limit {100 * check.limit_m:.2f} cm)")

@@ -147,7 +147,8 @@ def test_a_play_export_uses_the_plays_model_and_checks_the_corners(run_dir, tmp_
     play = run_dir / "lab" / "play01"
     out = tmp_path / "p.csv"
     doc = export(run_dir, out, play=1, ramp_s=0.2)
-    assert doc["robust_region"]["corners_checked"] == 16 and "run's model" in doc["model"]["source"]
+    # the loop wrote the play's model; its check covers the 16 plausibility corners (and the robust region's)
+    assert doc["robust_region"]["corners_checked"] >= 16 and doc["model"]["source"].endswith("model.json")
     params = dict(doc["model"]["params"], latency_s=0.004)
     (play / "model.json").write_text(json.dumps({"params": params}))
     doc = export(run_dir, tmp_path / "q.csv", play=1, ramp_s=0.2)
@@ -190,12 +191,15 @@ def test_a_sample_beyond_the_voltage_is_never_written(run_dir, tmp_path) -> None
 
 
 def test_a_refit_plays_export_names_the_refit_model(run_dir, tmp_path) -> None:
-    """Without playNN/model.json the refit the loop made the play with (the previous play's measured.json)."""
+    """The loop writes the refit it made the play with as playNN/model.json; the sidecar names it."""
     plant = load_config(run_dir / "config.yaml").build_plant({"mismatch_pct": 5, "seed": 4, "latency_s": 0.005})
     lab.simulate(run_dir, plant, 2, progress=False)
     info = json.loads((run_dir / "lab" / "play03" / "play.json").read_text())
     refit = json.loads((run_dir / "lab" / "play02" / "measured.json").read_text())["refit"]
     assert info["model"] == "refit" and refit["used"]  # the case this test is about
     doc = export(run_dir, tmp_path / "p3.csv", play=3, ramp_s=0.2)
-    assert "play02" in doc["model"]["source"] and doc["model"]["params"] == refit["params"]
+    assert "play03" in doc["model"]["source"] and doc["model"]["params"] == refit["params"]
     assert doc["model"]["params"]["latency_s"] > 0.002
+    (run_dir / "lab" / "play03" / "model.json").unlink()  # a play the loop's check cannot be repeated for
+    with pytest.raises(ExportError, match="model.json: missing"):
+        export(run_dir, tmp_path / "p3b.csv", play=3, ramp_s=0.2)
