@@ -3,6 +3,7 @@
 from pathlib import Path
 from typing import Any
 
+import pytest
 import yaml
 
 
@@ -25,3 +26,30 @@ def finished_run(root: Path, config: dict[str, Any], method: str = "optimal") ->
         result = registry.run(method, cfg)
     write_run(result, cfg, root / "run", figures=False)
     return root / "run"
+
+
+#: the lab tests' run: the optimum of a 4 s walk (2 Hz), no robust region, no figures (made once per session)
+LAB_CONFIG: dict[str, Any] = {
+    "name": "labtest", "seed": 1,
+    "reference": {"synthetic": "walking", "pace_hz": 2.0, "duration_s": 4.0, "seed": 5, "pad_samples": 500},
+    "robust": {"mismatch_pct": 0.0},
+    "output": {"rerun": "off", "figures": False},
+}
+
+
+@pytest.fixture(scope="session")
+def lab_finished_run(tmp_path_factory):
+    """The optimum's run directory of :data:`LAB_CONFIG` (the method does not matter to the loop)."""
+    return finished_run(tmp_path_factory.mktemp("labrun"), LAB_CONFIG)
+
+
+def copy_run(src: Path, dst: Path, lab: dict[str, Any] | None = None) -> Path:
+    """A fresh copy of a finished run (no lab folder); ``lab`` settings written into its ``config.yaml``."""
+    import shutil
+
+    shutil.copytree(src, dst)
+    if lab:
+        cfg = yaml.safe_load((dst / "config.yaml").read_text())
+        cfg["lab"] = {**cfg.get("lab", {}), **lab}
+        (dst / "config.yaml").write_text(yaml.safe_dump(cfg))
+    return dst

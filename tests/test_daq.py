@@ -7,7 +7,7 @@ import tracemalloc
 import numpy as np
 import pytest
 import yaml
-from conftest import finished_run as make_run
+from conftest import copy_run
 
 from ilc_trainer import lab
 from ilc_trainer.config import ConfigError, load_config
@@ -18,25 +18,12 @@ from shaker_env.params import ShakerParams
 from shaker_env.references import ReferenceFileError, load
 
 G = daq.STANDARD_GRAVITY_M_S2
-CONFIG = {
-    "name": "daqtest", "seed": 1,
-    "reference": {"synthetic": "walking", "pace_hz": 2.0, "duration_s": 4.0, "seed": 5, "pad_samples": 500},
-    "robust": {"mismatch_pct": 0.0},
-    "output": {"rerun": "off", "figures": False},
-}
-
-
-@pytest.fixture(scope="module")
-def finished_run(tmp_path_factory):
-    return make_run(tmp_path_factory.mktemp("daq"), CONFIG)
 
 
 @pytest.fixture
-def run_dir(finished_run, tmp_path):
-    import shutil
-
-    dst = tmp_path / "run"
-    shutil.copytree(finished_run, dst)
+def run_dir(lab_finished_run, tmp_path):
+    """A fresh copy of the finished run with its first play written."""
+    dst = copy_run(lab_finished_run, tmp_path / "run")
     lab.init(dst)
     return dst
 

@@ -5,34 +5,17 @@ import json
 import numpy as np
 import pytest
 import yaml
-from conftest import finished_run as make_run
+from conftest import copy_run
 
 from ilc_trainer import lab
 from ilc_trainer.config import load_config
 from shaker_env.io import atomic_write_csv
 
-CONFIG = {
-    "name": "labtest", "seed": 1,
-    "reference": {"synthetic": "walking", "pace_hz": 2.0, "duration_s": 4.0, "seed": 5, "pad_samples": 500},
-    "robust": {"mismatch_pct": 0.0},
-    "output": {"rerun": "off", "figures": False},
-}
-
-
-@pytest.fixture(scope="module")
-def finished_run(tmp_path_factory):
-    """An optimum's run directory (the method does not matter to the loop)."""
-    return make_run(tmp_path_factory.mktemp("lab"), CONFIG)
-
 
 @pytest.fixture
-def run_dir(finished_run, tmp_path):
+def run_dir(lab_finished_run, tmp_path):
     """A fresh copy of the finished run (no lab folder)."""
-    import shutil
-
-    dst = tmp_path / "run"
-    shutil.copytree(finished_run, dst)
-    return dst
+    return copy_run(lab_finished_run, tmp_path / "run")
 
 
 def plant_for(run_dir, **spec):

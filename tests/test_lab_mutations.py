@@ -5,36 +5,21 @@ known way and checks the loop's reading of it: the level is raised only when the
 prediction, and the measured lag has the sign of the shift that was put in.
 """
 
-import shutil
 
 import numpy as np
 import pytest
-from conftest import finished_run as make_run
+from conftest import copy_run
 
 from ilc_trainer import lab
 from ilc_trainer.config import load_config
 from shaker_env.io import atomic_write_csv
 
-CONFIG = {
-    "name": "labmut", "seed": 1,
-    "reference": {"synthetic": "walking", "pace_hz": 2.0, "duration_s": 4.0, "seed": 5, "pad_samples": 500},
-    "robust": {"mismatch_pct": 0.0},
-    "output": {"rerun": "off", "figures": False},
-    # no refit: its plausibility guard would refuse the edited recordings below before the rules under test decide
-    "lab": {"refit": False},
-}
-
-
-@pytest.fixture(scope="module")
-def finished_run(tmp_path_factory):
-    return make_run(tmp_path_factory.mktemp("labmut"), CONFIG)
-
 
 @pytest.fixture
-def run_dir(finished_run, tmp_path):
-    """A fresh copy of the finished run with its first play written (level lab.first_level)."""
-    dst = tmp_path / "run"
-    shutil.copytree(finished_run, dst)
+def run_dir(lab_finished_run, tmp_path):
+    """A fresh copy of the finished run with its first play written (level lab.first_level); no refit: its
+    plausibility guard would refuse the edited recordings below before the rules under test decide."""
+    dst = copy_run(lab_finished_run, tmp_path / "run", lab={"refit": False})
     lab.init(dst)
     return dst
 

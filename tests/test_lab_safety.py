@@ -7,6 +7,7 @@ import shutil
 import numpy as np
 import pytest
 import yaml
+from conftest import LAB_CONFIG, copy_run
 from conftest import finished_run as make_run
 
 from ilc_trainer import lab, lab_checks
@@ -14,24 +15,13 @@ from ilc_trainer.config import ConfigError, load_config
 from shaker_env.io import atomic_write_csv
 
 G = 9.80665
-CONFIG = {
-    "name": "safety", "seed": 1,
-    "reference": {"synthetic": "walking", "pace_hz": 2.0, "duration_s": 4.0, "seed": 5, "pad_samples": 500},
-    "robust": {"mismatch_pct": 0.0},
-    "output": {"rerun": "off", "figures": False},
-}
-
-
-@pytest.fixture(scope="module")
-def finished_run(tmp_path_factory):
-    return make_run(tmp_path_factory.mktemp("safety"), CONFIG)
+CONFIG = LAB_CONFIG  # the shared lab run's config, for the tests that make runs of their own
 
 
 @pytest.fixture
-def run_dir(finished_run, tmp_path):
-    dst = tmp_path / "run"
-    shutil.copytree(finished_run, dst)
-    return dst
+def run_dir(lab_finished_run, tmp_path):
+    """A fresh copy of the finished run (no lab folder)."""
+    return copy_run(lab_finished_run, tmp_path / "run")
 
 
 def plant_for(run_dir, **spec):
