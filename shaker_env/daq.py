@@ -55,6 +55,8 @@ from typing import Any
 
 import numpy as np
 
+from shaker_env.io import last_line_cut_off
+
 #: standard gravity, m/s² (the ``g`` of accelerometer sensitivities)
 STANDARD_GRAVITY_M_S2 = 9.80665
 
@@ -506,6 +508,11 @@ def _read_text(path: Path, spec: DaqSpec, progress: bool = False, progress_min_r
         body = body.replace(b",", b".")
     usecols = [c.index for c in cols]
     n_lines = body.count(b"\n") + (0 if body.endswith(b"\n") else 1)
+    tail = body[-8192:].decode("latin-1")
+    if last_line_cut_off(tail if len(body) <= 8192 else tail.split("\n", 1)[-1]):
+        # a file truncated while written or copied: its last number is not the one recorded
+        raise DaqFileError(path, "the last line is cut off mid-row (the file was truncated while written or "
+                           "copied?): its last number is not the one recorded", header_line + n_lines)
     from shaker_env.progress import bar
 
     with bar(n_lines, f"reading {path.name}", unit="line", enabled=progress and n_lines >= progress_min_rows) as b:

@@ -134,7 +134,7 @@ def test_export_refuses_an_extension_it_does_not_write(tmp_path: Path) -> None:
 
     run = finished_run(tmp_path, {"name": "x", "reference": {"synthetic": "bouncing", "duration_s": 2.0},
                                   "robust": {"mismatch_pct": 0.0}, "output": {"rerun": "off", "figures": False}})
-    with pytest.raises(ExportError, match=r"unknown extension '\.flac': expected \.csv, \.npy, \.wav"):
+    with pytest.raises(ExportError, match=r"unknown suffix \.flac: expected \.csv, \.npy or \.wav"):
         export(run, tmp_path / "x.flac")
     assert not (tmp_path / "x.flac").exists() and not (tmp_path / "x.flac.json").exists()
     export(run, tmp_path / "x.flac", fmt="wav")  # named explicitly: the user's choice

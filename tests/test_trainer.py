@@ -336,7 +336,7 @@ def test_bad_config_and_voltage_above_the_amplifier_are_clear_errors(tmp_path: P
     assert cli.main(["--config", str(CI), "--set", "ilc.hiden=3", "--rerun", "off"]) == 2
     err = capsys.readouterr().err
     assert "ilc.hiden" in err and "ilc.hidden" in err and "ci.yaml" in err
-    with pytest.raises(ConfigError, match="v_limit_v"):
+    with pytest.raises(ConfigError, match="ilc.v_max: 6 V is beyond the amplifier input's hard bound"):
         algorithm.run(load_config(CI, ["ilc.v_max=6"]))
 
 
