@@ -808,19 +808,22 @@ def _convergence(run: LabRun, history: list[dict[str, Any]], metrics: dict[str, 
                  model: ShakerModel) -> dict[str, Any]:
     """The current model's own optimum, the measured RMSE's ratio to it, and whether the loop has converged.
 
-    Converged: three plays at 100 % in a row whose measured RMSE fell by less than ``lab.converged_tolerance``
-    over the last two (what is left is the noise and the model's mismatch, not the drive).
+    Converged: three plays at full level (:data:`CONVERGED_LEVEL`) in a row whose measured RMSE fell by less
+    than ``lab.converged_tolerance`` over the last two (what is left is the noise and the model's mismatch).
     """
     optimum = model_optimum_rmse_n(run, model)
     series = [(float(h["level"]), float(h["measured"]["rmse_full_level_n"])) for h in history[:-1] if "measured" in h]
     series.append((float(metrics["level"]), float(metrics["rmse_full_level_n"])))
     last = series[-3:]
-    converged = (len(last) == 3 and all(lv >= 1.0 - 1e-9 for lv, _ in last)
+    # at full level, less what the corners' check may take off where the stroke binds (a few 0.1 %)
+    converged = (len(last) == 3 and all(lv >= CONVERGED_LEVEL for lv, _ in last)
                  and last[-1][1] >= (1.0 - run.settings.converged_tolerance) * min(last[0][1], last[1][1]))
     return {"model_optimum_rmse_n": optimum, "ratio_to_model_optimum": metrics["rmse_full_level_n"] / optimum
             if optimum > 0 else None, "converged": bool(converged)}
 
 
+#: a play at this level or above counts as full level for convergence
+CONVERGED_LEVEL = 0.99
 #: the current model's optimum is solved again only when a parameter moved more than this (relative)
 OPTIMUM_REUSE_REL = 0.01
 OPTIMUM_NAME = "optimum.json"
