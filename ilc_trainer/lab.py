@@ -1118,6 +1118,7 @@ def simulate(run_dir: str | Path, plant: Any, n_plays: int, *, level: float | No
                        stroke_exceeded=bool(np.max(np.abs(clean.displacement_m)) > plant.params.stroke_m))
         result = next_play(run_dir, daq)
         row.update(measured_rmse_n=result["measured"]["rmse_n"], step_s=result["measured"]["step_s"],
+                   next_s=result["measured"]["next_s"],
                    refit_used=bool(result["refit"].get("used")), next_level=result["next"]["level"])
         if judge and (d / NETWORK_DRIVE_NAME).is_file():  # the network's drives, played on the plant (not a play)
             nd = read_csv(d / NETWORK_DRIVE_NAME)

@@ -1,7 +1,8 @@
 """Benchmark of the lab loop: one ``lab next`` correction step on a 20 s reference, and the loop on a few plants.
 
 Targets (issue 9): one correction step (alignment, checks and the QP step; not the optional refit or
-the figures) <= 2 s for a 20 s reference; with every parameter up to +-10 % off, <= 1.10 x the plant's
+the figures) <= 2 s for a 20 s reference (``next_s``: the whole step, refit and the model's optimum
+included, is reported beside it); with every parameter up to +-10 % off, <= 1.10 x the plant's
 own optimum within 4 plays, no play beyond the stroke. The loop runs through the files exactly as on
 hardware (``ilc_trainer.lab.simulate``). The full sweep is ``scripts/robustness.py``.
 
@@ -57,10 +58,12 @@ def run(quick: bool = False) -> dict[str, Any]:
                                                                    "noise_force_n": 1.0})
             plays = lab.simulate(work, plant, 4, progress=False)
             rows.append({"plant_seed": seed, "ratios": [p["ratio"] for p in plays],
-                         "step_s": [p["step_s"] for p in plays], "levels": [p["level"] for p in plays],
+                         "step_s": [p["step_s"] for p in plays], "next_s": [p["next_s"] for p in plays],
+                         "levels": [p["level"] for p in plays],
                          "stroke_exceeded": any(p["stroke_exceeded"] for p in plays),
                          "plant_optimum_rmse_n": plays[0]["plant_optimum_rmse_n"]})
     steps = [s for r in rows for s in r["step_s"]]
+    nexts = [s for r in rows for s in r["next_s"]]
     after4 = [r["ratios"][-1] for r in rows]
     targets = {"lab: no play beyond the stroke": not any(r["stroke_exceeded"] for r in rows)}
     if not quick:
@@ -70,6 +73,8 @@ def run(quick: bool = False) -> dict[str, Any]:
             bool(max(after4) <= RATIO_TARGET)
     return {"targets_met": targets, "n_samples": n_samples, "method": "optimal (robust, exp11)",
             "method_s": method_s, "step_s_median": float(np.median(steps)), "step_s_max": float(np.max(steps)),
+            # the whole lab next but its writing: the refit and the current model's optimum (cached) too
+            "next_s_median": float(np.median(nexts)), "next_s_max": float(np.max(nexts)),
             "ratio_after_4_max": float(max(after4)), "ratio_after_4_mean": float(np.mean(after4)), "plants": rows}
 
 
