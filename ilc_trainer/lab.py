@@ -652,8 +652,11 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     pred_f = pred["force_n"][:horizon]
     # 2: check (ilc_trainer.lab_checks: each refusal one line, nothing written)
     checks.check_rate(src, meas.t_s, run.reference_n, run.fs_hz)
+    # every sensor channel (the loopback is the drive: sitting on its bound is no clipping)
     checks.check_channel(src, "the force" if "acceleration_m_s2" not in meas.channels else "force_n",
                          meas.channels["force_n"], meas.file_fs_hz)
+    if "acceleration_m_s2" in meas.channels:
+        checks.check_channel(src, "acceleration_m_s2", meas.channels["acceleration_m_s2"], meas.file_fs_hz)
     disp_meas = meas.displacement_m
     if disp_meas is not None:
         dead = checks.dead_reason(meas.channels["displacement_m"])
