@@ -641,7 +641,6 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
         raise LabError(f"{measured_path}: no such file (the DAQ recording of play {k})")
     src = str(measured_path)
     s = run.settings
-    warnings: list[str] = []
 
     # 1: read and align
     meas = read_measured(measured_path, run.fs_hz, n, n_total, run.model.params.moving_mass_kg, drive_v=drive,
@@ -651,52 +650,18 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     horizon = meas.covered
     pred_f = pred["force_n"][:horizon]
     # 2: check (ilc_trainer.lab_checks: each refusal one line, nothing written)
-    checks.check_rate(src, meas.t_s, run.reference_n, run.fs_hz)
-    # every sensor channel (the loopback is the drive: sitting on its bound is no clipping)
-    checks.check_channel(src, "the force" if "acceleration_m_s2" not in meas.channels else "force_n",
-                         meas.channels["force_n"], meas.file_fs_hz)
-    if "acceleration_m_s2" in meas.channels:
-        checks.check_channel(src, "acceleration_m_s2", meas.channels["acceleration_m_s2"], meas.file_fs_hz)
-    disp_meas = meas.displacement_m
-    if disp_meas is not None:
-        dead = checks.dead_reason(meas.channels["displacement_m"])
-        if dead:
-            warnings.append(f"displacement_m {dead}: dropped, the displacement is estimated from the force and the model")
-            disp_meas = None
-        else:
-            checks.check_channel(src, "displacement_m", meas.channels["displacement_m"], meas.file_fs_hz)
-    max_lag = int(round(s.max_lag_s * run.fs_hz))
-    search = max(int(round(run.fs_hz)), 4 * max_lag)  # look a second either way: a lag beyond the bound is named
-    lag, lag_corr = best_lag_samples(meas.force_n[:n], pred_f[:n], min(search, n // 2))
-    corr = float(np.corrcoef(meas.force_n[:n], pred_f[:n])[0, 1]) if np.std(meas.force_n[:n]) > 0 else 0.0
-    if lag_corr < 0 and -lag_corr >= s.min_correlation:
-        raise LabError(f"{src}: the measured force is the prediction of play {k} inverted (correlation "
-                       f"{lag_corr:.2f}): check the sensor's sign or its wiring")
-    if not lag_corr >= s.min_correlation:
-        raise LabError(f"{src}: correlation with the predicted force of play {k} is {lag_corr:.2f} at best (below "
-                       f"lab.min_correlation {s.min_correlation:g}): not the response to this drive?")
-    if abs(lag) > max_lag:
-        raise LabError(f"{src}: the measured force best matches the prediction {lag / run.fs_hz * 1e3:+.1f} ms "
-                       f"shifted (beyond lab.max_lag_s {s.max_lag_s:g} s): check t_s = 0 at the "
-                       "drive's first sample")
-    # units first (the most specific reading), then the right play, then any other gain
-    gain = rms_ratio(meas.force_n[:n], pred_f[:n])
-    checks.check_units(src, gain, "force")
-    if disp_meas is not None:
-        x_pred = pred["displacement_m"][:n]
-        checks.check_units(src, float(np.sign(ls_gain(disp_meas[:n], x_pred))) * rms_ratio(disp_meas[:n], x_pred),
-                           "displacement")
     earlier = {h["play"]: _measured_force(run, h["play"]) for h in history[:-1]}
-    checks.check_right_play(src, k, meas.force_n[:n], pred_f[:n], earlier)
-    checks.check_amplitude(src, gain)
+    checked = _check(run, k, src, meas, pred, n, earlier)
+    disp_meas = checked["displacement_m"]
 
     # 3: score
     metrics = score_play(run, level, meas.force_n, disp_meas, n)
     pred_err = float(np.sqrt(np.mean((meas.force_n[:n] - pred_f[:n]) ** 2)) / max(np.sqrt(np.mean(pred_f[:n] ** 2)), 1e-12))
-    metrics.update(lag_ms=1e3 * lag / run.fs_hz, lag_correlation=lag_corr, correlation=corr, gain=gain,
-                   prediction_error=pred_err, sha256=meas.sha256, file=str(measured_path.resolve()),
-                   file_fs_hz=meas.file_fs_hz, resampled=meas.resampled, covered_samples=horizon,
-                   displacement_measured=disp_meas is not None, warnings=warnings, notes=meas.notes, reading=meas.reading)
+    metrics.update(lag_ms=1e3 * checked["lag"] / run.fs_hz, lag_correlation=checked["lag_correlation"],
+                   correlation=checked["correlation"], gain=checked["gain"], prediction_error=pred_err,
+                   sha256=meas.sha256, file=str(measured_path.resolve()), file_fs_hz=meas.file_fs_hz,
+                   resampled=meas.resampled, covered_samples=horizon, displacement_measured=disp_meas is not None,
+                   warnings=checked["warnings"], notes=meas.notes, reading=meas.reading)
     rmse_series = [float(h["measured"]["rmse_full_level_n"]) for h in history[:-1] if "measured" in h]
     checks.check_abort(src, meas.force_n, level * run.target_n, s.abort_force_factor,
                        [*rmse_series, metrics["rmse_full_level_n"]], s.abort_rmse_growth)
@@ -779,6 +744,57 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
                       drive_full, disp_full)
     write_status(run)
     return {"already": False, "play": k, "measured": metrics, "refit": refit_info, "next": nxt}
+
+
+def _check(run: LabRun, k: int, src: str, meas: MeasuredPlay, pred: dict[str, np.ndarray], n: int,
+           earlier: dict[int, np.ndarray]) -> dict[str, Any]:
+    """Step 2: what play ``k``'s measurement must pass before the loop learns from it (:mod:`ilc_trainer.lab_checks`).
+
+    Returns the displacement to use (``None`` where the channel is dead: estimated instead, with a
+    warning), the lag and correlations, the force's gain against the prediction and the warnings.
+    """
+    s = run.settings
+    pred_f = pred["force_n"][:meas.covered]
+    warnings: list[str] = []
+    checks.check_rate(src, meas.t_s, run.reference_n, run.fs_hz)
+    # every sensor channel (the loopback is the drive: sitting on its bound is no clipping)
+    checks.check_channel(src, "the force" if "acceleration_m_s2" not in meas.channels else "force_n",
+                         meas.channels["force_n"], meas.file_fs_hz)
+    if "acceleration_m_s2" in meas.channels:
+        checks.check_channel(src, "acceleration_m_s2", meas.channels["acceleration_m_s2"], meas.file_fs_hz)
+    disp_meas = meas.displacement_m
+    if disp_meas is not None:
+        dead = checks.dead_reason(meas.channels["displacement_m"])
+        if dead:
+            warnings.append(f"displacement_m {dead}: dropped, the displacement is estimated from the force and the model")
+            disp_meas = None
+        else:
+            checks.check_channel(src, "displacement_m", meas.channels["displacement_m"], meas.file_fs_hz)
+    max_lag = int(round(s.max_lag_s * run.fs_hz))
+    search = max(int(round(run.fs_hz)), 4 * max_lag)  # look a second either way: a lag beyond the bound is named
+    lag, lag_corr = best_lag_samples(meas.force_n[:n], pred_f[:n], min(search, n // 2))
+    corr = float(np.corrcoef(meas.force_n[:n], pred_f[:n])[0, 1]) if np.std(meas.force_n[:n]) > 0 else 0.0
+    if lag_corr < 0 and -lag_corr >= s.min_correlation:
+        raise LabError(f"{src}: the measured force is the prediction of play {k} inverted (correlation "
+                       f"{lag_corr:.2f}): check the sensor's sign or its wiring")
+    if not lag_corr >= s.min_correlation:
+        raise LabError(f"{src}: correlation with the predicted force of play {k} is {lag_corr:.2f} at best (below "
+                       f"lab.min_correlation {s.min_correlation:g}): not the response to this drive?")
+    if abs(lag) > max_lag:
+        raise LabError(f"{src}: the measured force best matches the prediction {lag / run.fs_hz * 1e3:+.1f} ms "
+                       f"shifted (beyond lab.max_lag_s {s.max_lag_s:g} s): check t_s = 0 at the "
+                       "drive's first sample")
+    # units first (the most specific reading), then the right play, then any other gain
+    gain = rms_ratio(meas.force_n[:n], pred_f[:n])
+    checks.check_units(src, gain, "force")
+    if disp_meas is not None:
+        x_pred = pred["displacement_m"][:n]
+        checks.check_units(src, float(np.sign(ls_gain(disp_meas[:n], x_pred))) * rms_ratio(disp_meas[:n], x_pred),
+                           "displacement")
+    checks.check_right_play(src, k, meas.force_n[:n], pred_f[:n], earlier)
+    checks.check_amplitude(src, gain)
+    return {"displacement_m": disp_meas, "lag": lag, "lag_correlation": lag_corr, "correlation": corr,
+            "gain": gain, "warnings": warnings}
 
 
 def _next_level(run: LabRun, k: int, level: float, disp_full: np.ndarray, pred_err: float) -> tuple[float, list[str]]:
