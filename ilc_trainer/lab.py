@@ -43,8 +43,6 @@ import hashlib
 import json
 import math
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -52,34 +50,35 @@ from typing import Any
 import numpy as np
 
 from ilc_trainer import lab_checks as checks
-from ilc_trainer.checkpoint import reference_hash
-from ilc_trainer.config import Config, LabConfig, load_config
 from ilc_trainer.lab_checks import LabError, ls_gain, rms_ratio
 from ilc_trainer.lab_network import NETWORK_DRIVE_NAME, NETWORK_PLAYS, learn_plant
+from ilc_trainer.lab_report import status, status_rows, stop_advice, table, write_status  # noqa: F401 (the verbs)
+from ilc_trainer.lab_run import (  # noqa: F401 (the loop's public names)
+    LAB_DIR,
+    MAX_PLAYS,
+    MODEL_NAME,
+    STATE_NAME,
+    STATUS_NAME,
+    LabRun,
+    _read_json,
+    lab_lock,
+    open_run,
+    plays,
+    read_drive,
+)
 from shaker_env.identify import IdentificationError, fit_time_domain
 from shaker_env.io import (
     atomic_savez,
     atomic_write_bytes,
     atomic_write_csv,
     atomic_write_json,
-    atomic_write_text,
     read_csv,
 )
-from shaker_env.limits import runout_samples, voltage_limit_v
 from shaker_env.metrics import best_offset_n, evaluate, scalar_metrics
 from shaker_env.model import ShakerModel
 from shaker_env.params import ShakerParams
 from shaker_env.qp import OptimalSolveError, solve_qp
 
-LAB_DIR = "lab"
-STATUS_NAME = "status.json"
-#: each play's model (the loop's current one) and the measured state its drive was predicted from
-MODEL_NAME = "model.json"
-STATE_NAME = "measured_state.npz"
-#: the most plays one run keeps (the folder names have two digits)
-MAX_PLAYS = 99
-#: the correction's planning never plans beyond this share of the stroke, whatever the margin
-MAX_STROKE_SHARE = 0.999
 #: the correction QP's gap and feasibility tolerance: a step, not a certificate (the next play measures it
 #: anyway). At 1e-4 the stroke is met to 5 um before the check that follows, the objective to 0.01 %.
 STEP_TOLERANCE = 1e-4
@@ -87,157 +86,6 @@ STEP_TOLERANCE = 1e-4
 REFIT_PLAYS = 2
 #: below this the displacement estimated from a force has no authority (the accelerometer's band), Hz
 DISPLACEMENT_HIGHPASS_HZ = 0.3
-
-
-# -- the run and its plays ----------------------------------------------------------------------
-@dataclass
-class LabRun:
-    """A finished run with its lab folder: the config, the reference, the model and the settings."""
-
-    run_dir: Path
-    config: Config
-    settings: LabConfig
-    reference_n: np.ndarray
-    offset_n: float
-    model: ShakerModel
-    v_max_v: float
-    n_runout: int
-    #: ``lab/limits.json`` once ``lab init`` froze it (``None`` before)
-    limits: dict[str, Any] | None = None
-
-    @property
-    def lab_dir(self) -> Path:
-        """``RUN_DIR/lab``."""
-        return self.run_dir / LAB_DIR
-
-    @property
-    def fs_hz(self) -> float:
-        """The sampling rate of drive and reference, Hz."""
-        return self.model.fs_hz
-
-    @property
-    def target_n(self) -> np.ndarray:
-        """The force to reproduce at full level (reference plus the run's offset), N."""
-        return self.reference_n + self.offset_n
-
-    def play_dir(self, k: int) -> Path:
-        """``lab/playNN``."""
-        return self.lab_dir / f"play{k:02d}"
-
-    def stroke_limit_m(self) -> float:
-        """The displacement the loop plans to: the stroke less ``stroke_margin_m`` (as frozen at ``lab init``)."""
-        if self.limits is not None:
-            return float(self.limits["stroke_limit_m"])
-        stroke = self.model.params.stroke_m
-        return min(stroke - self.settings.stroke_margin_m, MAX_STROKE_SHARE * stroke)
-
-    def corners(self) -> list[ShakerModel]:
-        """The models every play is checked on besides the loop's own: the corners of the plausibility region
-        around the run's shaker (``lab.max_refit_pct``) and of the offline drive's robust region."""
-        pct = float(self.limits["max_refit_pct"]) if self.limits else self.settings.max_refit_pct
-        return checks.plausibility_models(self.model.params, pct, self.fs_hz) + self.config.robust_models(self.model)
-
-    def check_drive(self, model: ShakerModel, drive_v: np.ndarray, level: float,
-                    base_drive_v: np.ndarray | None = None,
-                    base_displacement_m: np.ndarray | None = None) -> checks.DriveCheck:
-        """The shared check of a play's drive (:func:`ilc_trainer.lab_checks.drive_check`) on this run's limits."""
-        zeros = np.zeros(0)
-        return checks.drive_check(model, self.corners(), drive_v, level,
-                                  zeros if base_drive_v is None else base_drive_v,
-                                  zeros if base_displacement_m is None else base_displacement_m,
-                                  self.n_runout, self.v_max_v, self.stroke_limit_m())
-
-    def reference_sha256(self) -> str:
-        """The content hash of the reference as the loop scores it (the trainer's checkpoint hash)."""
-        return reference_hash(self.reference_n)
-
-
-def open_run(run_dir: str | Path, overrides: list[str] | tuple[str, ...] = (), verb: str = "lab") -> LabRun:
-    """Read a finished run directory (any method's) for the lab loop; with a lab folder, check its frozen limits.
-
-    ``overrides`` may only set :data:`ilc_trainer.lab_checks.SET_SECTIONS` keys (``verb`` names the command).
-    """
-    run_dir = Path(run_dir)
-    checks.check_overrides(overrides, verb)
-    cfg_path, metrics_path, drive_path = run_dir / "config.yaml", run_dir / "metrics.json", run_dir / "drive.csv"
-    for path in (cfg_path, metrics_path, drive_path):
-        if not path.is_file():
-            raise LabError(f"{run_dir}: not a finished run directory ({path.name} is missing)")
-    config = load_config(cfg_path, list(overrides))
-    try:
-        metrics = json.loads(metrics_path.read_text())
-        offset = float(metrics.get("offset_n", 0.0))
-    except (json.JSONDecodeError, TypeError, ValueError) as exc:
-        raise LabError(f"{metrics_path}: not a metrics file of this project ({exc})") from None
-    reference = config.build_reference()
-    model = config.build_model(stroke_mode="ignore")
-    v_max = voltage_limit_v(model, config.lab.v_max, "lab.v_max")
-    run = LabRun(run_dir, config, config.lab, reference.force_n, offset, model, v_max, runout_samples(model))
-    run.limits = checks.read_limits(run.lab_dir)
-    if run.limits is not None and (run.play_dir(1) / "play.json").is_file():  # before play 1, init freezes anew
-        checks.check_frozen(run.limits, model.params, run.reference_sha256(), lambda: _same_reference(run))
-        run.v_max_v = min(v_max, float(run.limits["v_max_v"]))
-    return run
-
-
-def _same_reference(run: LabRun) -> bool:
-    """The reference equals the run's own (``force.csv``'s ``reference_n`` less the offset) within 1e-6 of its peak."""
-    try:
-        stored = read_csv(run.run_dir / "force.csv")["reference_n"] - run.offset_n
-    except (OSError, ValueError, KeyError):
-        return False
-    ref = run.reference_n
-    return stored.size == ref.size and float(np.max(np.abs(stored - ref))) <= 1e-6 * max(float(np.max(np.abs(ref))), 1.0)
-
-
-def read_drive(path: Path) -> np.ndarray:
-    """``voltage_v`` of a ``drive.csv`` (``t_s,voltage_v``)."""
-    try:
-        volts = read_csv(path)["voltage_v"]
-    except (OSError, ValueError, KeyError) as exc:
-        raise LabError(f"{path}: not a drive file (t_s,voltage_v): {exc}") from None
-    if volts.ndim != 1 or volts.size < 2 or not np.all(np.isfinite(volts)):
-        raise LabError(f"{path}: expected a column voltage_v of finite samples")
-    return volts
-
-
-def _read_json(path: Path) -> dict[str, Any]:
-    try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise LabError(f"{path}: cannot be read ({exc})") from None
-    if not isinstance(data, dict):
-        raise LabError(f"{path}: expected a JSON object")
-    return data
-
-
-def plays(run: LabRun) -> list[dict[str, Any]]:
-    """The plays so far, each its ``play.json`` (plus ``measured`` metrics once its response was taken)."""
-    out = []
-    k = 1
-    while run.play_dir(k).is_dir():
-        info_path = run.play_dir(k) / "play.json"
-        if not info_path.is_file():
-            break
-        info = _read_json(info_path)
-        measured = run.play_dir(k) / "measured.json"
-        if measured.is_file():
-            info["measured"] = _read_json(measured)
-        out.append(info)
-        k += 1
-    return out
-
-
-@contextmanager
-def lab_lock(run: LabRun, what: str) -> Iterator[None]:
-    """One lab step at a time, and never during a run in the same directory: the run directory's own lock."""
-    from ilc_trainer.rundir import RunDirError, lock
-
-    try:
-        with lock(run.run_dir, what):
-            yield
-    except RunDirError as exc:
-        raise LabError(str(exc)) from None
 
 
 # -- step 1-2: read and align a DAQ file ---------------------------------------------------------
@@ -904,173 +752,6 @@ def _write_play_run(run: LabRun, k: int, level: float, drive: np.ndarray, force:
                        displacement_m=disp, history=[row], best_iteration=k, extra=extra,
                        predicted_force_n=predicted if predicted.size == drive.size else None)
     write_run(result, run.config, run.play_dir(k), figures=run.config.output.figures)
-
-
-# -- status, report, recording ------------------------------------------------------------------
-def status_rows(run: LabRun) -> list[dict[str, Any]]:
-    """One row per play: level, measured RMSE (at level and scaled to full level), r, e, c, OPR, peaks, lag."""
-    rows = []
-    for info in plays(run):
-        m = info.get("measured", {})
-        rows.append({
-            "play": info["play"], "level": info["level"], "model": info.get("model", ""),
-            "predicted_peak_displacement_m": info.get("predicted_peak_displacement_m"),
-            "peak_voltage_v": info.get("peak_voltage_v"),
-            "rmse_n": m.get("rmse_n"), "rmse_full_level_n": m.get("rmse_full_level_n"), "r": m.get("r"),
-            "e": m.get("e"), "c": m.get("c"), "opr_pct": m.get("opr_pct"),
-            "peak_displacement_m": m.get("peak_displacement_m"), "lag_ms": m.get("lag_ms"),
-            "prediction_error": m.get("prediction_error"), "reasons": info.get("reasons", []),
-            "model_optimum_rmse_n": m.get("model_optimum_rmse_n"), "ratio_to_model_optimum": m.get("ratio_to_model_optimum"),
-            "converged": m.get("converged"), "warnings": m.get("warnings", []),
-        })
-    return rows
-
-
-def write_status(run: LabRun, artefacts: bool = True) -> dict[str, Any]:
-    """``lab/status.json``, ``lab/report.md``, ``lab/rmse_per_play.png`` and ``lab/lab.rrd`` from the play folders.
-
-    ``artefacts=False`` leaves the figure and the recording as they are (``lab status`` where they are up to date).
-    """
-    rows = status_rows(run)
-    done = [r for r in rows if r["rmse_n"] is not None]
-    doc = {"run_dir": str(run.run_dir.resolve()), "experiment": run.config.name, "fs_hz": run.fs_hz,
-           "v_max_v": run.v_max_v, "stroke_limit_m": run.stroke_limit_m(), "plays": rows,
-           "converged": bool(done and done[-1]["converged"]), "stop": stop_advice(done),
-           "limits": run.limits, "settings": run.settings.model_dump()}
-    atomic_write_json(run.lab_dir / STATUS_NAME, doc)
-    atomic_write_text(run.lab_dir / "report.md", report_markdown(run, rows))
-    if artefacts and run.config.output.figures and any(r["rmse_n"] is not None for r in rows):
-        _plot_rmse(run, rows)
-    if artefacts and run.config.output.rerun != "off":
-        _log_rerun(run, rows)
-    return doc
-
-
-def stop_advice(done: list[dict[str, Any]]) -> str:
-    """One line: whether to keep playing, from the measured plays' RMSE, the model's optimum and convergence."""
-    if not done:
-        return "no play measured yet"
-    last = done[-1]
-    floor = last.get("model_optimum_rmse_n")
-    where = (f"play {last['play']}: {last['rmse_full_level_n']:.3f} N at 100 %"
-             + (f", {last['ratio_to_model_optimum']:.3f} x the current model's optimum ({floor:.3f} N)"
-                if floor else ""))
-    if last.get("converged"):
-        return f"converged ({where}): the measured error has stopped falling; stop playing"
-    return f"not converged yet ({where}): play the next drive"
-
-
-def table(rows: list[dict[str, Any]]) -> str:
-    """The plays as a Markdown table."""
-    def f(v: Any, spec: str) -> str:
-        return "–" if v is None else format(v, spec)
-
-    lines = ["| play | level | model | RMSE (N) | RMSE at 100 % (N) | / model's optimum | r | e | c | OPR (%) | peak x (cm) "
-             "| lag (ms) | predicted peak x (cm) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        px = None if r["peak_displacement_m"] is None else 100 * r["peak_displacement_m"]
-        pp = None if r["predicted_peak_displacement_m"] is None else 100 * r["predicted_peak_displacement_m"]
-        lines.append(f"| {r['play']} | {r['level']:.0%} | {r['model']} | {f(r['rmse_n'], '.3f')} | "
-                     f"{f(r['rmse_full_level_n'], '.3f')} | {f(r.get('ratio_to_model_optimum'), '.3f')} | {f(r['r'], '.3f')} | {f(r['e'], '.3f')} | {f(r['c'], '.3f')} | "
-                     f"{f(r['opr_pct'], '.1f')} | {f(px, '.2f')} | {f(r['lag_ms'], '+.1f')} | {f(pp, '.2f')} |")
-    return "\n".join(lines)
-
-
-def report_markdown(run: LabRun, rows: list[dict[str, Any]]) -> str:
-    """``lab/report.md``: the plays table, why each level was chosen, and the figure."""
-    out = [f"# Lab loop: {run.config.name}", "",
-           f"Run: `{run.run_dir}`; drive bound {run.v_max_v:g} V; planned stroke {100 * run.stroke_limit_m():.2f} cm "
-           f"of +-{100 * run.model.params.stroke_m:g} cm. Measured RMSE against the reference at the play's level "
-           "(offset least-squares); 'at 100 %' divides by the level.", "",
-           f"**{stop_advice([r for r in rows if r['rmse_n'] is not None])}**", "", table(rows), "",
-           "## Why each level", ""]
-    for r in rows:
-        out += [f"- play {r['play']}: " + "; ".join(r["reasons"])]
-    if (run.lab_dir / "rmse_per_play.png").exists():
-        out += ["", "![RMSE per play](rmse_per_play.png)"]
-    nxt = [r for r in rows if r["rmse_n"] is None]
-    if nxt:
-        out += ["", f"Next: play `{run.play_dir(nxt[0]['play']) / 'drive.csv'}`, then "
-                f"`python -m ilc_trainer lab next {run.run_dir} --measured DAQ.csv`."]
-    return "\n".join(out) + "\n"
-
-
-def _plot_rmse(run: LabRun, rows: list[dict[str, Any]]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.ticker import MaxNLocator
-
-    from shaker_env.io import atomic_write_png
-
-    done = [r for r in rows if r["rmse_n"] is not None]
-    fig, ax = plt.subplots(figsize=(6.5, 4), constrained_layout=True)  # constrained: no label clipped
-    ax.plot([r["play"] for r in done], [r["rmse_full_level_n"] for r in done], "o-", label="measured, scaled to 100 %")
-    ax.plot([r["play"] for r in done], [r["rmse_n"] for r in done], "s--", label="measured at the play's level")
-    # The floor: the current model's optimum (and the plant's, when simulated), where the rows carry it.
-    for key, label, style in (("model_optimum_rmse_n", "optimum of the current model", "k-."),
-                              ("plant_optimum_rmse_n", "optimum of the plant", "g:")):
-        points = [(r["play"], r[key]) for r in done if r.get(key) is not None]
-        if points:
-            latest = points[-1][1]
-            ax.axhline(latest, color=style[0], ls=style[1:], lw=1.2, label=f"{label}: {latest:.3g} N")
-    ax.set_xlabel("play number (each measured DAQ recording)")
-    ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-    ax.set_ylabel("RMSE (N)")
-    ax.set_title(f"{run.config.name}: lab loop")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize="small")
-    atomic_write_png(run.lab_dir / "rmse_per_play.png", fig)
-    plt.close(fig)
-
-
-def _log_rerun(run: LabRun, rows: list[dict[str, Any]]) -> None:
-    """``lab/lab.rrd``: every measured play on a ``play`` timeline (rebuilt from the play folders)."""
-    import yaml
-
-    from ilc_trainer.rerun_log import RerunLogger
-
-    logger = RerunLogger(run.lab_dir, "save", name=f"{run.config.name} (lab)",
-                         config_yaml=yaml.safe_dump(run.config.to_dict(), sort_keys=False), v_max=run.v_max_v,
-                         stroke_m=run.model.params.stroke_m, rrd_name="lab.rrd", timeline="play")
-    best = math.inf
-    with logger:
-        for r in rows:
-            if r["rmse_n"] is None:
-                continue
-            d = run.play_dir(r["play"])
-            force = read_csv(d / "force.csv")
-            drive = read_drive(d / "drive.csv")
-            best = min(best, r["rmse_n"])
-            logger.log_iteration(r["play"], rmse_n=r["rmse_n"], opr_pct=r["opr_pct"], best_rmse_n=best,
-                                 reference_n=force["reference_n"], simulated_n=force["simulated_n"], drive_v=drive,
-                                 displacement_m=force["displacement_m"], fs_hz=run.fs_hz)
-
-
-def status(run_dir: str | Path) -> dict[str, Any]:
-    """``lab status``: the plays table (and ``status.json`` rewritten from the play folders)."""
-    run = open_run(run_dir)
-    if not run.lab_dir.is_dir():
-        raise LabError(f"{run.run_dir}: no lab folder yet; start with `lab init {run.run_dir}`")
-    return write_status(run, artefacts=_artefacts_stale(run))
-
-
-def _artefacts_stale(run: LabRun) -> bool:
-    """Whether ``rmse_per_play.png`` or ``lab.rrd`` is missing or older than a play's files.
-
-    Drawing the figure and writing the recording import matplotlib and rerun (seconds): ``lab status``
-    redoes them only where a step did not (an interrupted one, a play edited by hand).
-    """
-    wanted = []
-    if run.config.output.figures and any(run.lab_dir.glob("play*/measured.json")):
-        wanted.append(run.lab_dir / "rmse_per_play.png")
-    if run.config.output.rerun != "off":
-        wanted.append(run.lab_dir / "lab.rrd")
-    newest = max((p.stat().st_mtime for p in run.lab_dir.glob("play*/*.json")), default=0.0)
-    return any(not w.is_file() or w.stat().st_mtime < newest for w in wanted)
-
 
 
 # -- the same loop against a simulated plant -----------------------------------------------------

@@ -9,7 +9,7 @@ import pytest
 import yaml
 from conftest import copy_run
 
-from ilc_trainer import lab
+from ilc_trainer import lab, lab_report
 from ilc_trainer.config import ConfigError, load_config
 from shaker_env import daq
 from shaker_env.identify import identify, read_test, simulate_test, write_test
@@ -393,8 +393,8 @@ def test_lab_status_redraws_the_figure_and_recording_only_when_stale(run_dir, mo
     import os
 
     drawn = []
-    monkeypatch.setattr(lab, "_plot_rmse", lambda run, rows: drawn.append("png"))
-    monkeypatch.setattr(lab, "_log_rerun", lambda run, rows: drawn.append("rrd"))
+    monkeypatch.setattr(lab_report, "_plot_rmse", lambda run, rows: drawn.append("png"))
+    monkeypatch.setattr(lab_report, "_log_rerun", lambda run, rows: drawn.append("rrd"))
     cfg = run_dir / "config.yaml"
     data = yaml.safe_load(cfg.read_text())
     data["output"].update(figures=True, rerun="save")

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import yaml
 
-from ilc_trainer import figures, lab
+from ilc_trainer import figures, lab, lab_report
 from ilc_trainer.config import load_config
 from ilc_trainer.outputs import RunResult
 from shaker_env import metrics as shaker_metrics
@@ -148,11 +148,11 @@ def test_rmse_per_play_draws_the_models_optimum_and_a_whole_x_label(monkeypatch,
     shutil.copytree(runs["optimal"][0], run_dir)
     run = lab.open_run(run_dir)
     rows = [{"play": k, "rmse_n": 30.0 / k, "rmse_full_level_n": 40.0 / k} for k in (1, 2, 3)]
-    lab._plot_rmse(run, rows)
+    lab_report._plot_rmse(run, rows)
     ax = figs[-1].axes[0]
     assert not any("optimum" in ln.get_label() for ln in ax.get_lines())  # no key: no line
     rows[-1]["model_optimum_rmse_n"] = 12.5
-    lab._plot_rmse(run, rows)
+    lab_report._plot_rmse(run, rows)
     fig = figs[-1]
     ax = fig.axes[0]
     (line,) = [ln for ln in ax.get_lines() if ln.get_label().startswith("optimum of the current model")]

@@ -1,0 +1,181 @@
+"""A finished run opened for the lab loop: its config, reference, model, frozen limits and plays (:mod:`ilc_trainer.lab`)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ilc_trainer import lab_checks as checks
+from ilc_trainer.checkpoint import reference_hash
+from ilc_trainer.config import Config, LabConfig, load_config
+from ilc_trainer.lab_checks import LabError
+from shaker_env.io import read_csv
+from shaker_env.limits import runout_samples, voltage_limit_v
+from shaker_env.model import ShakerModel
+
+LAB_DIR = "lab"
+STATUS_NAME = "status.json"
+#: each play's model (the loop's current one) and the measured state its drive was predicted from
+MODEL_NAME = "model.json"
+STATE_NAME = "measured_state.npz"
+#: the most plays one run keeps (the folder names have two digits)
+MAX_PLAYS = 99
+#: the correction's planning never plans beyond this share of the stroke, whatever the margin
+MAX_STROKE_SHARE = 0.999
+
+
+# -- the run and its plays ----------------------------------------------------------------------
+@dataclass
+class LabRun:
+    """A finished run with its lab folder: the config, the reference, the model and the settings."""
+
+    run_dir: Path
+    config: Config
+    settings: LabConfig
+    reference_n: np.ndarray
+    offset_n: float
+    model: ShakerModel
+    v_max_v: float
+    n_runout: int
+    #: ``lab/limits.json`` once ``lab init`` froze it (``None`` before)
+    limits: dict[str, Any] | None = None
+
+    @property
+    def lab_dir(self) -> Path:
+        """``RUN_DIR/lab``."""
+        return self.run_dir / LAB_DIR
+
+    @property
+    def fs_hz(self) -> float:
+        """The sampling rate of drive and reference, Hz."""
+        return self.model.fs_hz
+
+    @property
+    def target_n(self) -> np.ndarray:
+        """The force to reproduce at full level (reference plus the run's offset), N."""
+        return self.reference_n + self.offset_n
+
+    def play_dir(self, k: int) -> Path:
+        """``lab/playNN``."""
+        return self.lab_dir / f"play{k:02d}"
+
+    def stroke_limit_m(self) -> float:
+        """The displacement the loop plans to: the stroke less ``stroke_margin_m`` (as frozen at ``lab init``)."""
+        if self.limits is not None:
+            return float(self.limits["stroke_limit_m"])
+        stroke = self.model.params.stroke_m
+        return min(stroke - self.settings.stroke_margin_m, MAX_STROKE_SHARE * stroke)
+
+    def corners(self) -> list[ShakerModel]:
+        """The models every play is checked on besides the loop's own: the corners of the plausibility region
+        around the run's shaker (``lab.max_refit_pct``) and of the offline drive's robust region."""
+        pct = float(self.limits["max_refit_pct"]) if self.limits else self.settings.max_refit_pct
+        return checks.plausibility_models(self.model.params, pct, self.fs_hz) + self.config.robust_models(self.model)
+
+    def check_drive(self, model: ShakerModel, drive_v: np.ndarray, level: float,
+                    base_drive_v: np.ndarray | None = None,
+                    base_displacement_m: np.ndarray | None = None) -> checks.DriveCheck:
+        """The shared check of a play's drive (:func:`ilc_trainer.lab_checks.drive_check`) on this run's limits."""
+        zeros = np.zeros(0)
+        return checks.drive_check(model, self.corners(), drive_v, level,
+                                  zeros if base_drive_v is None else base_drive_v,
+                                  zeros if base_displacement_m is None else base_displacement_m,
+                                  self.n_runout, self.v_max_v, self.stroke_limit_m())
+
+    def reference_sha256(self) -> str:
+        """The content hash of the reference as the loop scores it (the trainer's checkpoint hash)."""
+        return reference_hash(self.reference_n)
+
+
+def open_run(run_dir: str | Path, overrides: list[str] | tuple[str, ...] = (), verb: str = "lab") -> LabRun:
+    """Read a finished run directory (any method's) for the lab loop; with a lab folder, check its frozen limits.
+
+    ``overrides`` may only set :data:`ilc_trainer.lab_checks.SET_SECTIONS` keys (``verb`` names the command).
+    """
+    run_dir = Path(run_dir)
+    checks.check_overrides(overrides, verb)
+    cfg_path, metrics_path, drive_path = run_dir / "config.yaml", run_dir / "metrics.json", run_dir / "drive.csv"
+    for path in (cfg_path, metrics_path, drive_path):
+        if not path.is_file():
+            raise LabError(f"{run_dir}: not a finished run directory ({path.name} is missing)")
+    config = load_config(cfg_path, list(overrides))
+    try:
+        metrics = json.loads(metrics_path.read_text())
+        offset = float(metrics.get("offset_n", 0.0))
+    except (json.JSONDecodeError, TypeError, ValueError) as exc:
+        raise LabError(f"{metrics_path}: not a metrics file of this project ({exc})") from None
+    reference = config.build_reference()
+    model = config.build_model(stroke_mode="ignore")
+    v_max = voltage_limit_v(model, config.lab.v_max, "lab.v_max")
+    run = LabRun(run_dir, config, config.lab, reference.force_n, offset, model, v_max, runout_samples(model))
+    run.limits = checks.read_limits(run.lab_dir)
+    if run.limits is not None and (run.play_dir(1) / "play.json").is_file():  # before play 1, init freezes anew
+        checks.check_frozen(run.limits, model.params, run.reference_sha256(), lambda: _same_reference(run))
+        run.v_max_v = min(v_max, float(run.limits["v_max_v"]))
+    return run
+
+
+def _same_reference(run: LabRun) -> bool:
+    """The reference equals the run's own (``force.csv``'s ``reference_n`` less the offset) within 1e-6 of its peak."""
+    try:
+        stored = read_csv(run.run_dir / "force.csv")["reference_n"] - run.offset_n
+    except (OSError, ValueError, KeyError):
+        return False
+    ref = run.reference_n
+    return stored.size == ref.size and float(np.max(np.abs(stored - ref))) <= 1e-6 * max(float(np.max(np.abs(ref))), 1.0)
+
+
+def read_drive(path: Path) -> np.ndarray:
+    """``voltage_v`` of a ``drive.csv`` (``t_s,voltage_v``)."""
+    try:
+        volts = read_csv(path)["voltage_v"]
+    except (OSError, ValueError, KeyError) as exc:
+        raise LabError(f"{path}: not a drive file (t_s,voltage_v): {exc}") from None
+    if volts.ndim != 1 or volts.size < 2 or not np.all(np.isfinite(volts)):
+        raise LabError(f"{path}: expected a column voltage_v of finite samples")
+    return volts
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise LabError(f"{path}: cannot be read ({exc})") from None
+    if not isinstance(data, dict):
+        raise LabError(f"{path}: expected a JSON object")
+    return data
+
+
+def plays(run: LabRun) -> list[dict[str, Any]]:
+    """The plays so far, each its ``play.json`` (plus ``measured`` metrics once its response was taken)."""
+    out = []
+    k = 1
+    while run.play_dir(k).is_dir():
+        info_path = run.play_dir(k) / "play.json"
+        if not info_path.is_file():
+            break
+        info = _read_json(info_path)
+        measured = run.play_dir(k) / "measured.json"
+        if measured.is_file():
+            info["measured"] = _read_json(measured)
+        out.append(info)
+        k += 1
+    return out
+
+
+@contextmanager
+def lab_lock(run: LabRun, what: str) -> Iterator[None]:
+    """One lab step at a time, and never during a run in the same directory: the run directory's own lock."""
+    from ilc_trainer.rundir import RunDirError, lock
+
+    try:
+        with lock(run.run_dir, what):
+            yield
+    except RunDirError as exc:
+        raise LabError(str(exc)) from None
