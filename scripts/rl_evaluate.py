@@ -1,13 +1,22 @@
-"""Evaluate a policy on a variant's test split and print its mean score with a 95 % confidence interval.
+"""Score a policy on a variant's whole test (or validation) split: count, mean with a 95 % CI, per-kind means.
 
-    python scripts/rl_evaluate.py --env ShakerForceWalking-v1 --policy zero --episodes 20
-    python scripts/rl_evaluate.py --env ShakerForceWalking-v1 --policy ppo:runs/rl/ppo_walking.zip \
-        [--vecnormalize runs/rl/ppo_walking_vecnormalize.pkl]
+    python scripts/rl_evaluate.py --env ShakerForceRL-v1 --policy zero                  # all 400 test references
+    python scripts/rl_evaluate.py --env ShakerForceRL-v1 --policy ppo:runs/rl/ppo.zip \\
+        --vecnormalize runs/rl/ppo_vecnormalize.pkl [--split validation] [--episodes 40]
     python scripts/rl_evaluate.py --env ShakerForceRL-v1 --policy mypkg.mymodule:policy   # any obs -> action
+    python scripts/rl_evaluate.py --write-optimum        # re-solve the shipped optima (~10 min, one core)
 
-``zero`` drives nothing (score 0 by construction), ``optimum`` replays the held optimum (score 1 up to
-the solver's tolerance: a check of the protocol), ``ALGO:PATH`` loads an SB3 agent, ``MODULE:NAME`` any
-callable. ``--json`` writes the summary (scores, RMSEs, references) atomically.
+Every reference of the split is played by default (``--episodes N``: the first N, kinds cycling), all
+at once through the native vector env (:func:`shaker_env.score.evaluate_policy`); the optimum of each
+reference comes from ``shaker_env/data/rl_optimum_v1.json`` (keyed by generator version, kind, seed and
+parameters), so no QP is solved for ``ShakerForceRL-v1``. ``zero`` drives nothing (score 0 by
+construction), ``optimum`` replays the held optimum (score 1 up to the solver's tolerance: a check of
+the protocol; it solves one QP per reference), ``ALGO:PATH`` loads an SB3 agent (its actions computed
+for all references in one batch), ``MODULE:NAME`` any ``obs -> action`` callable. ``--json`` writes
+the summary (scores, RMSEs, references, per-kind means) atomically.
+
+``--write-optimum`` solves the optimum of every validation and test reference of ``--env`` (default
+``ShakerForceRL-v1``) and rewrites the shipped file (needed when the generator version changes).
 """
 
 from __future__ import annotations
@@ -16,6 +25,7 @@ import argparse
 import importlib
 import json
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -25,78 +35,98 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import shaker_env  # noqa: E402,F401  (registers the ids)
 from shaker_env.io import atomic_write_text  # noqa: E402
-from shaker_env.score import evaluate_policy  # noqa: E402
+from shaker_env.score import Evaluation, evaluate_optimum, evaluate_policy  # noqa: E402
+
+ALGOS = ("ppo", "sac", "td3")
 
 
-def load_policy(spec: str, vecnormalize: str | None) -> Any:
-    """``zero``, ``ALGO:PATH`` (an SB3 zip) or ``MODULE:NAME`` as ``obs -> action``."""
+def load_policy(spec: str, vecnormalize: str | None) -> tuple[Any, bool]:
+    """``zero``, ``ALGO:PATH`` (an SB3 zip) or ``MODULE:NAME`` as ``(policy, batched)``."""
     if spec == "zero":
-        return lambda obs: np.zeros(1, dtype=np.float32)
+        return (lambda obs: np.zeros((len(obs), 1), dtype=np.float32)), True
     head, _, tail = spec.partition(":")
-    if head in ("ppo", "sac", "td3"):
+    if head in ALGOS:
         import stable_baselines3 as sb3
 
-        from baselines.rl import policy_callable
+        from baselines.rl import batched_policy
 
-        agent = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[head].load(tail, device="cpu")
+        path = Path(tail)
+        if not path.is_file():
+            raise SystemExit(f"--policy: {path}: no such agent file (an SB3 .zip)")
+        agent = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[head].load(str(path), device="cpu")
         norm = None
         if vecnormalize:
             import pickle
 
-            with open(vecnormalize, "rb") as f:
-                norm = pickle.load(f)
+            try:
+                with open(vecnormalize, "rb") as f:
+                    norm = pickle.load(f)
+            except (OSError, pickle.UnpicklingError, EOFError) as exc:
+                raise SystemExit(f"--vecnormalize: {vecnormalize}: cannot read the VecNormalize pickle: {exc}") from None
             norm.training = False
-        return policy_callable(agent, norm)
+        return batched_policy(agent, norm), True
     if not tail:
         raise SystemExit(f"--policy: expected zero, optimum, ALGO:PATH or MODULE:NAME, got {spec!r}")
-    return getattr(importlib.import_module(head), tail)
+    try:
+        return getattr(importlib.import_module(head), tail), False
+    except (ImportError, AttributeError) as exc:
+        raise SystemExit(f"--policy: cannot load {spec!r}: {exc}") from None
+
+
+def report(result: Evaluation, wall_s: float) -> str:
+    """The printed lines: references scored, mean with its 95 % CI, per-kind means, crashes."""
+    lo, hi = result.confidence_interval()
+    kinds = ", ".join(f"{k} {v:.3f}" for k, v in result.per_kind().items())
+    return (f"{result.env_id} {result.split} split, {len(result.scores)} references: mean score {result.mean:.3f} "
+            f"(95 % CI {lo:.3f} .. {hi:.3f}); mean RMSE {np.mean(result.rmse_n):.2f} N; "
+            f"{sum(result.crashed)} crashed; {wall_s:.1f} s\n  per kind: {kinds}")
 
 
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--env", required=True, help="a -v1 id, e.g. ShakerForceRL-v1")
-    parser.add_argument("--policy", required=True, help="zero | optimum | ALGO:PATH | MODULE:NAME")
+    parser.add_argument("--env", default=None, help="a -v1 id, e.g. ShakerForceRL-v1")
+    parser.add_argument("--policy", help="zero | optimum | ALGO:PATH | MODULE:NAME")
     parser.add_argument("--vecnormalize", help="the VecNormalize pickle saved with an SB3 agent")
-    parser.add_argument("--episodes", type=int, default=20, help="first N test-split references (default 20)")
+    parser.add_argument("--split", choices=("validation", "test"), default="test")
+    parser.add_argument("--episodes", type=int, default=None, help="only the first N references (default: all)")
     parser.add_argument("--json", help="write the summary here")
+    parser.add_argument("--write-optimum", action="store_true",
+                        help="re-solve the validation and test optima of --env into the shipped file")
     args = parser.parse_args(argv)
-    if args.policy == "optimum":
-        result = _optimum(args.env, args.episodes)
-    else:
-        result = evaluate_policy(load_policy(args.policy, args.vecnormalize), args.env, args.episodes)
-    lo, hi = result.confidence_interval()
-    print(f"{args.env} test split, {len(result.scores)} episodes: mean score {result.mean:.3f} "
-          f"(95 % CI {lo:.3f} .. {hi:.3f}); mean RMSE {np.mean(result.rmse_n):.2f} N; "
-          f"{sum(result.crashed)} crashed")
+    if args.write_optimum:
+        from shaker_env.score import OPTIMUM_FILE, write_optimum_file
+
+        env_id = args.env or "ShakerForceRL-v1"
+        write_optimum_file(env_id, ("validation", "test"), OPTIMUM_FILE, progress=True,
+                           command="python scripts/rl_evaluate.py --write-optimum" + (f" --env {env_id}" if args.env else ""))
+        print(f"wrote {OPTIMUM_FILE}")
+        return 0
+    if args.env is None or args.policy is None:
+        parser.error("--env and --policy are required (or --write-optimum)")
+    if args.episodes is not None and args.episodes < 1:
+        parser.error(f"--episodes: expected N >= 1, got {args.episodes}")
+    t0 = time.perf_counter()
+    try:
+        if args.policy == "optimum":
+            result = evaluate_optimum(args.env, args.episodes, args.split)
+        else:
+            policy, batched = load_policy(args.policy, args.vecnormalize)
+            result = evaluate_policy(policy, args.env, args.episodes, args.split, batched=batched)
+    except (ValueError, KeyError, gym_error()) as exc:
+        print(f"rl_evaluate: {exc}", file=sys.stderr)
+        return 2
+    print(report(result, time.perf_counter() - t0))
     if args.json:
-        atomic_write_text(Path(args.json), json.dumps(result.summary(), indent=2) + "\n")
+        atomic_write_text(Path(args.json), json.dumps(result.summary(), indent=1) + "\n")
     return 0
 
 
-def _optimum(env_id: str, episodes: int) -> Any:
-    """Replay each test reference's held optimum (it needs the reference, so it is not an obs -> action policy)."""
+def gym_error() -> type[Exception]:
+    """Gymnasium's base error (an unknown id)."""
     import gymnasium as gym
 
-    from shaker_env.score import Evaluation, optimum_drive_v
-
-    env = gym.make(env_id, split="test")
-    task = env.unwrapped.task
-    sampler = task.draw.sampler
-    scores, rmses, crashed = [], [], []
-    pairs = sampler.enumerate(episodes)
-    for kind, seed in pairs:
-        env.reset(options={"reference": sampler.make(kind, seed, task.model.fs_hz, task.spec.m)})
-        ref = env.unwrapped.episode.reference_n
-        drive = optimum_drive_v(task.model, ref, v_max_v=task.v_clip_v, action_hold=task.action_hold)
-        for a in drive[:: task.action_hold] / task.spec.v_max:
-            _, _, term, trunc, info = env.step(np.array([a], dtype=np.float32))
-            if term or trunc:
-                break
-        scores.append(info["score"])
-        rmses.append(info["rmse_n"])
-        crashed.append(bool(term))
-    return Evaluation(env_id, "test", scores, rmses, list(pairs), crashed)
+    return gym.error.Error
 
 
 if __name__ == "__main__":

@@ -153,8 +153,8 @@ figure per frame), so ``gymnasium.wrappers.RecordVideo`` (needs the ``[video]`` 
 - ``obs_bound``: observation clip bound (in scaled units).
 
 - ``action_hold``: samples each action is held for (default 1).
-- ``split``: ``None`` (any seed), ``"train"`` or ``"test"`` (disjoint seed sets, :data:`TEST_SEEDS`,
-  :data:`TRAIN_SEEDS`); only for synthetic references. ``reference_params``: parameters of
+- ``split``: ``None`` (any seed), ``"train"``, ``"validation"`` or ``"test"`` (disjoint seed sets,
+  :data:`TRAIN_SEEDS`, :data:`VALIDATION_SEEDS`, :data:`TEST_SEEDS`); only for synthetic references. ``reference_params``: parameters of
   ``references.synthetic`` (e.g. ``{"duration_s": 5, "amplitude": "high"}``), checked at ``make``.
 - ``reward``: also ``"squared"`` or ``"relative"``.
 - ``score``: report the score keys at episode end (one QP per reference, cached);
@@ -223,10 +223,16 @@ class ReferenceSource(Protocol):
 #: The test split's seeds (per kind): 1000 .. 1099. They include every Table 1 config's evaluation
 #: seed (``configs/exp*.yaml``: 1001 .. 1016), so no benchmark reference is ever trained on.
 TEST_SEEDS: range = range(1000, 1100)
-#: The train split draws seeds uniformly from this range (disjoint from :data:`TEST_SEEDS`).
+#: The validation split's seeds (per kind): 2000 .. 2099, disjoint from the test and train seeds. Every
+#: selection (early stop, best checkpoint, hyper-parameters) is made on it, never on the test split.
+VALIDATION_SEEDS: range = range(2000, 2100)
+#: The train split draws seeds uniformly from this range (disjoint from :data:`TEST_SEEDS` and
+#: :data:`VALIDATION_SEEDS`).
 TRAIN_SEEDS: range = range(10_000, 2**31 - 1)
 #: Values of the ``split`` option.
-SPLITS: tuple[str, ...] = ("train", "test")
+SPLITS: tuple[str, ...] = ("train", "validation", "test")
+#: The bounded splits' seed ranges (the train split draws from :data:`TRAIN_SEEDS`).
+SPLIT_SEEDS: dict[str, range] = {"train": TRAIN_SEEDS, "validation": VALIDATION_SEEDS, "test": TEST_SEEDS}
 
 
 @dataclass(frozen=True)
@@ -237,8 +243,9 @@ class SyntheticReferences:
         kinds: synthetic kinds to draw from (uniformly).
         params: extra generator parameters passed to ``synthetic`` (e.g. ``{"amplitude": "low"}``).
         split: ``None`` (any seed in ``[0, 2**31 - 1)``, ``ShakerForce-v0``'s behaviour), ``"train"``
-            (seeds from :data:`TRAIN_SEEDS`) or ``"test"`` (seeds from :data:`TEST_SEEDS`): the two
-            splits are disjoint, and each is reproducible from the reset seed.
+            (seeds from :data:`TRAIN_SEEDS`), ``"validation"`` (seeds from :data:`VALIDATION_SEEDS`) or
+            ``"test"`` (seeds from :data:`TEST_SEEDS`): the three splits are disjoint, and each is
+            reproducible from the reset seed.
 
     Kinds, parameter names and values are checked here, at construction (``gymnasium.make``), not at
     the first reset.
@@ -264,13 +271,14 @@ class SyntheticReferences:
         if self.split is not None and self.split not in SPLITS:
             close = difflib.get_close_matches(str(self.split), SPLITS, n=1)
             hint = f" (did you mean {close[0]!r}?)" if close else ""
-            raise EnvOptionError(f"split: expected None, 'train' or 'test', got {self.split!r}{hint}")
+            raise EnvOptionError(f"split: expected None, 'train', 'validation' or 'test', got {self.split!r}{hint}")
 
     def draw_seed(self, rng: np.random.Generator) -> tuple[str, int]:
         """The ``(kind, seed)`` of the next reference (one kind draw, then one seed draw)."""
         kind = self.kinds[int(rng.integers(len(self.kinds)))]
-        if self.split == "test":
-            seed = TEST_SEEDS[int(rng.integers(len(TEST_SEEDS)))]
+        if self.split in ("test", "validation"):
+            seeds = SPLIT_SEEDS[self.split]
+            seed = seeds[int(rng.integers(len(seeds)))]
         elif self.split == "train":
             seed = int(rng.integers(TRAIN_SEEDS.start, TRAIN_SEEDS.stop))
         else:
@@ -288,13 +296,20 @@ class SyntheticReferences:
         """The first ``n`` ``(kind, seed)`` pairs of the split in a fixed order (kinds cycling, seeds rising).
 
         The evaluation protocol: ``scripts/rl_evaluate.py`` plays exactly these. Only for ``split="test"``
-        is the list bounded (``len(kinds) * len(TEST_SEEDS)`` pairs).
+        and ``"validation"`` is the list bounded (``len(kinds) * 100`` pairs).
         """
-        seeds = TEST_SEEDS if self.split == "test" else TRAIN_SEEDS if self.split == "train" else range(2**31 - 1)
+        seeds = SPLIT_SEEDS.get(self.split, range(2**31 - 1)) if self.split is not None else range(2**31 - 1)
         total = len(self.kinds) * len(seeds)
         if not 1 <= n <= total:
             raise EnvOptionError(f"n: expected 1 .. {total} references of this split, got {n!r}")
         return [(self.kinds[k % len(self.kinds)], seeds[k // len(self.kinds)]) for k in range(n)]
+
+    @property
+    def split_size(self) -> int | None:
+        """How many references the split holds (``None`` for the unbounded train split and ``split=None``)."""
+        if self.split in ("test", "validation"):
+            return len(self.kinds) * len(SPLIT_SEEDS[self.split])
+        return None
 
     def __call__(self, rng: np.random.Generator, fs_hz: float, pad_samples: int) -> Reference:
         """Draw one synthetic reference at ``fs_hz`` padded with ``pad_samples`` zeros."""
@@ -941,7 +956,7 @@ class ShakerForceEnv(gym.Env[np.ndarray, np.ndarray]):
         ep = self._episode
         assert ep is not None
         sse = _score.crash_sse_n2(ep.reference_n, self._force_n[: self._i], crash)
-        info.update(_score.score_info(self.task, ep.reference_n, sse))
+        info.update(_score.score_info(self.task, ep.reference_n, sse, _score.episode_key(ep)))
 
     def render(self) -> np.ndarray | None:
         """The last :data:`RENDER_WINDOW_S` of the episode as an RGB frame (``"rgb_array"``) or in a window.

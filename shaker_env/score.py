@@ -17,8 +17,15 @@ At the end of an episode (the reference's last sample, or a stroke crash) an env
 =================  ==========================================================================
 
 The optimum is solved once per (model, constraints, reference) with the QP core and cached in the
-process (:data:`CACHE_SIZE` entries), so evaluating on the test split's fixed references costs one
-solve per reference; training envs usually run with ``score=False``. ``score_hold=False`` uses the
+process (:data:`CACHE_SIZE` entries); training envs usually run with ``score=False``. A synthetic
+reference is keyed by what made it (:func:`reference_key`: generator version, kind, seed, the generator's
+parameters with the duration, the padded length and the offset), not by its samples; the optima of
+``ShakerForceRL-v1``'s validation and test splits ship in :data:`OPTIMUM_FILE` under the same keys
+(written by ``scripts/rl_evaluate.py --write-optimum``), so scoring the whole test split solves no QP.
+A shipped entry is used only for the model it was solved for and only if the reference's RMS still
+matches the one stored beside it (a generator changed without a version bump is solved afresh); a
+new generator version is a new key, so it is solved afresh too (and a test asks for the file to be
+rewritten). ``score_hold=False`` uses the
 unheld optimum instead (cheaper for long references): its RMSE is a lower bound of the held one, so
 the score is then a lower bound of the score.
 
@@ -30,10 +37,12 @@ score is the comparable number: a paper reports the mean test-split score
 from __future__ import annotations
 
 import hashlib
+import json
 import math
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -56,30 +65,112 @@ def _qp_core() -> Any:
     return qp
 
 
-def _key(model: ShakerModel, reference_n: np.ndarray, v_max_v: float, action_hold: int) -> tuple[Any, ...]:
-    digest = hashlib.sha1(np.ascontiguousarray(reference_n, dtype=float).tobytes()).hexdigest()
-    model_id = hashlib.sha1(model.ad.tobytes() + model.bd.tobytes()).hexdigest()
-    return (model_id, repr(model.params), float(v_max_v), int(action_hold), digest)
+#: The shipped optima of the ``-v1`` validation and test splits (package data).
+OPTIMUM_FILE = Path(__file__).resolve().parent / "data" / "rl_optimum_v1.json"
+#: Format of :data:`OPTIMUM_FILE`.
+OPTIMUM_FORMAT = 1
+#: A shipped entry is used only if the reference's RMS agrees with the stored one to this (relative).
+SHIPPED_RMS_RTOL = 1e-9
+_SHIPPED: dict[str, Any] = {}
+
+
+def reference_key(meta: dict[str, Any], n_samples: int, offset_n: float) -> tuple[Any, ...] | None:
+    """What made a reference: ``(generator version, kind, seed, parameters (JSON), samples, offset_n)``.
+
+    ``meta`` is a :class:`shaker_env.references.Reference`'s ``meta``; ``n_samples`` the compared
+    reference's length (padding and hold extension included) and ``offset_n`` the offset added to it.
+    ``None`` for a reference that is not synthetic (a recording or an array: keyed by its samples).
+    """
+    if meta.get("source") != "synthetic" or not {"version", "kind", "seed", "params"} <= set(meta):
+        return None
+    params = json.dumps(meta["params"], sort_keys=True)
+    return (int(meta["version"]), str(meta["kind"]), int(meta["seed"]), params, int(n_samples), float(offset_n))
+
+
+def episode_key(episode: Any) -> tuple[Any, ...] | None:
+    """:func:`reference_key` of a :class:`shaker_env.env.Episode`."""
+    return reference_key(episode.reference.meta, episode.n, episode.offset_n)
+
+
+def _model_id(model: ShakerModel) -> str:
+    return hashlib.sha1(model.ad.tobytes() + model.bd.tobytes()).hexdigest()
+
+
+def _shipped_model(model: ShakerModel) -> str:
+    """The model fields an entry of :data:`OPTIMUM_FILE` was solved for (its ``model`` field)."""
+    return f"{model.params!r} fs_hz={float(model.fs_hz)!r}"
+
+
+def _group_key(key: tuple[Any, ...], v_max_v: float, action_hold: int) -> str:
+    version, kind, _, params, n, offset = key
+    return json.dumps([version, kind, params, n, offset, float(v_max_v), int(action_hold)])
+
+
+def shipped_optima(path: Path | None = None) -> dict[str, Any]:
+    """:data:`OPTIMUM_FILE` (or ``path``) read once per process: ``{"model": str, "groups": {group key: {seed: [opt, zero]}}}``.
+
+    A missing or unreadable file gives no entries (the optima are then solved).
+    """
+    file = Path(path) if path is not None else OPTIMUM_FILE
+    name = str(file)
+    if name not in _SHIPPED:
+        table: dict[str, Any] = {"model": None, "groups": {}}
+        try:
+            doc = json.loads(file.read_text())
+        except (OSError, ValueError):
+            doc = None
+        if isinstance(doc, dict) and doc.get("format") == OPTIMUM_FORMAT:
+            table["model"] = doc.get("model")
+            for g in doc.get("groups", []):
+                gk = _group_key((g["generator_version"], g["kind"], 0, json.dumps(g["params"], sort_keys=True),
+                                 g["n_samples"], float(g["offset_n"])), g["v_max_v"], g["action_hold"])
+                table["groups"].setdefault(gk, {}).update({int(seed): v for seed, v in g["optima"].items()})
+        _SHIPPED[name] = table
+    return _SHIPPED[name]
+
+
+def _from_shipped(model: ShakerModel, key: tuple[Any, ...], ref: np.ndarray, v_max_v: float,
+                  action_hold: int) -> float | None:
+    table = shipped_optima()
+    if table["model"] != _shipped_model(model) or getattr(model, "base", None) is not None:
+        return None
+    entry = table["groups"].get(_group_key(key, v_max_v, action_hold), {}).get(key[2])
+    if entry is None:
+        return None
+    rms = math.sqrt(float(np.dot(ref, ref)) / ref.size)
+    if not math.isclose(rms, float(entry[1]), rel_tol=SHIPPED_RMS_RTOL, abs_tol=1e-12):
+        return None  # the generator changed without a version bump: solve afresh
+    return float(entry[0])
 
 
 def optimum_rmse_n(model: ShakerModel, reference_n: np.ndarray, *, v_max_v: float, action_hold: int = 1,
-                   tolerance: float = SCORE_TOLERANCE) -> float:
+                   tolerance: float = SCORE_TOLERANCE, key: tuple[Any, ...] | None = None,
+                   shipped: bool = True) -> float:
     """RMSE (N) of the best drive within ``+-v_max_v`` and the stroke, held for ``action_hold`` samples.
 
     The offset is fixed (``reference_n`` is compared as given) and the shaker need not end at rest.
     With ``action_hold > 1`` the QP of the QP core is re-parametrised by ``V = R u`` (``R`` repeats each
     of the ``n / h`` held drives ``h`` times); ``len(reference_n)`` must be a multiple of ``h``.
+
+    ``key`` (:func:`reference_key`) says what made the reference: the cache and :data:`OPTIMUM_FILE`
+    (unless ``shipped=False``) are looked up by it; without one the cache is keyed by the samples.
     """
     ref = np.asarray(reference_n, dtype=float)
-    key = _key(model, ref, v_max_v, action_hold)
-    if key in _CACHE:
-        _CACHE.move_to_end(key)
-        return _CACHE[key]
-    linear = model.linear_twin()
-    drive = optimum_drive_v(linear, ref, v_max_v=v_max_v, action_hold=action_hold, tolerance=tolerance)
-    force = linear.simulate(drive).force_n
-    rmse = float(np.sqrt(np.mean((force - ref) ** 2)))
-    _CACHE[key] = rmse
+    if key is None:
+        cache_key: tuple[Any, ...] = ("samples", hashlib.sha1(np.ascontiguousarray(ref).tobytes()).hexdigest())
+    else:
+        cache_key = ("made", *key)
+    cache_key = (*cache_key, _model_id(model), float(v_max_v), int(action_hold), bool(shipped and key is not None))
+    if cache_key in _CACHE:
+        _CACHE.move_to_end(cache_key)
+        return _CACHE[cache_key]
+    rmse = _from_shipped(model, key, ref, v_max_v, action_hold) if key is not None and shipped else None
+    if rmse is None:
+        linear = model.linear_twin()
+        drive = optimum_drive_v(linear, ref, v_max_v=v_max_v, action_hold=action_hold, tolerance=tolerance)
+        force = linear.simulate(drive).force_n
+        rmse = float(np.sqrt(np.mean((force - ref) ** 2)))
+    _CACHE[cache_key] = rmse
     if len(_CACHE) > CACHE_SIZE:
         _CACHE.popitem(last=False)
     return rmse
@@ -149,13 +240,17 @@ def episode_score(rmse_n: float, rmse_zero_n: float, rmse_optimum_n: float) -> f
     return (rmse_zero_n - rmse_n) / gap
 
 
-def score_info(task: Any, reference_n: np.ndarray, sse_n2: float) -> dict[str, float]:
-    """The score keys for an episode of ``task`` whose total squared error is ``sse_n2`` (N^2)."""
+def score_info(task: Any, reference_n: np.ndarray, sse_n2: float,
+               key: tuple[Any, ...] | None = None) -> dict[str, float]:
+    """The score keys for an episode of ``task`` whose total squared error is ``sse_n2`` (N^2).
+
+    ``key``: :func:`reference_key` of the episode's reference (its optimum is then looked up by it).
+    """
     n = reference_n.size
     rmse = math.sqrt(sse_n2 / n)
     rmse_zero = math.sqrt(float(np.dot(reference_n, reference_n)) / n)
     rmse_opt = optimum_rmse_n(task.model, reference_n, v_max_v=task.v_clip_v,
-                              action_hold=task.action_hold if task.score_hold else 1)
+                              action_hold=task.action_hold if task.score_hold else 1, key=key)
     return {"rmse_n": rmse, "rmse_zero_n": rmse_zero, "rmse_optimum_n": rmse_opt,
             "score": episode_score(rmse, rmse_zero, rmse_opt)}
 
@@ -172,6 +267,10 @@ def crash_sse_n2(reference_n: np.ndarray, force_n: np.ndarray, crash_index: int 
 
 
 # -- evaluation protocol --------------------------------------------------------------------------
+#: References stepped together by :func:`evaluate_policy` (one native vector env per chunk).
+EVAL_BATCH = 400
+
+
 @dataclass
 class Evaluation:
     """Scores of one policy on a split's first ``n`` references (``scripts/rl_evaluate.py``)."""
@@ -198,43 +297,198 @@ class Evaluation:
         half = float(stats.t.ppf(0.5 + level / 2, x.size - 1) * x.std(ddof=1) / math.sqrt(x.size))
         return self.mean - half, self.mean + half
 
+    def per_kind(self) -> dict[str, float]:
+        """Mean score per synthetic kind, in the order the kinds first occur."""
+        out: dict[str, list[float]] = {}
+        for (kind, _), score in zip(self.references, self.scores):
+            out.setdefault(kind, []).append(score)
+        return {kind: float(np.mean(v)) for kind, v in out.items()}
+
     def summary(self) -> dict[str, Any]:
         """JSON-ready summary."""
         lo, hi = self.confidence_interval()
         return {"env_id": self.env_id, "split": self.split, "episodes": len(self.scores), "mean_score": self.mean,
-                "ci95": [lo, hi], "scores": self.scores, "rmse_n": self.rmse_n, "crashed": self.crashed,
-                "references": [list(r) for r in self.references]}
+                "ci95": [lo, hi], "per_kind": self.per_kind(), "scores": self.scores, "rmse_n": self.rmse_n,
+                "crashed": self.crashed, "references": [list(r) for r in self.references]}
 
 
-def evaluate_policy(policy: Callable[[np.ndarray], Any], env_id: str, n_episodes: int = 20, split: str = "test",
-                    **env_kwargs: Any) -> Evaluation:
-    """Play ``policy(obs) -> action`` on the first ``n_episodes`` references of ``split`` of ``env_id``.
-
-    The references are :meth:`shaker_env.env.SyntheticReferences.enumerate` of the variant's sampler
-    with that split (a fixed list, the same for every policy); each episode starts at rest and runs to
-    the reference's end or a crash, and its ``info["score"]`` is collected.
-    """
+def split_references(env_id: str, split: str = "test", n_episodes: int | None = None,
+                     **env_kwargs: Any) -> tuple[Any, list[tuple[str, int]]]:
+    """The variant's sampler and the first ``n_episodes`` (default: all) ``(kind, seed)`` of ``split``."""
     import gymnasium as gym
 
-    env = gym.make(env_id, split=split, score=True, **env_kwargs)
+    env = gym.make(env_id, split=split, score=False, **env_kwargs)
     task = env.unwrapped.task
     sampler = getattr(task.draw, "sampler", None)
+    env.close()
     if sampler is None or not hasattr(sampler, "enumerate"):
         raise ValueError(f"{env_id}: evaluation needs a synthetic reference sampler (a -v1 variant)")
-    pairs = sampler.enumerate(n_episodes)
-    scores, rmses, crashed = [], [], []
-    for kind, seed in pairs:
-        ref = sampler.make(kind, seed, task.model.fs_hz, task.spec.m)
-        obs, _ = env.reset(seed=seed, options={"reference": ref})
-        while True:
-            obs, _, terminated, truncated, info = env.step(policy(obs))
-            if terminated or truncated:
-                break
-        if "score" not in info:
-            raise RuntimeError(f"{env_id}: the episode on {kind} seed {seed} ended without a score "
-                               "(a max_episode_steps shorter than the reference?)")
-        scores.append(float(info["score"]))
-        rmses.append(float(info["rmse_n"]))
-        crashed.append(bool(terminated))
-    env.close()
+    total = sampler.split_size
+    if n_episodes is None:
+        if total is None:
+            raise ValueError(f"{env_id}: split {split!r} is unbounded: give the number of references")
+        n_episodes = total
+    return sampler, sampler.enumerate(n_episodes)
+
+
+def evaluate_policy(policy: Callable[[np.ndarray], Any], env_id: str, n_episodes: int | None = None,
+                    split: str = "test", *, batched: bool = False, batch: int = EVAL_BATCH,
+                    **env_kwargs: Any) -> Evaluation:
+    """Play ``policy`` on the first ``n_episodes`` references of ``split`` of ``env_id`` (default: all of them).
+
+    The references are :meth:`shaker_env.env.SyntheticReferences.enumerate` of the variant's sampler
+    with that split (a fixed list, the same for every policy). They are played ``batch`` at a time in
+    the native vector env (:class:`shaker_env.vector_env.ShakerForceVectorEnv`), each from rest to the
+    reference's end or a crash, and each episode's ``score`` is collected. ``policy`` maps one
+    observation to one action, or, with ``batched=True``, a ``(num_envs, obs_dim)`` array to
+    ``(num_envs, 1)`` actions (it may also be a stateful object: it is called once per step).
+    """
+    sampler, pairs = split_references(env_id, split, n_episodes, **env_kwargs)
+    scores: list[float] = []
+    rmses: list[float] = []
+    crashed: list[bool] = []
+    for start in range(0, len(pairs), batch):
+        chunk = pairs[start: start + batch]
+        s, r, c = _play_chunk(policy, env_id, split, sampler, chunk, batched, env_kwargs)
+        scores += s
+        rmses += r
+        crashed += c
     return Evaluation(env_id, split, scores, rmses, list(pairs), crashed)
+
+
+def _play_chunk(policy: Callable[[np.ndarray], Any], env_id: str, split: str, sampler: Any,
+                chunk: list[tuple[str, int]], batched: bool,
+                env_kwargs: dict[str, Any]) -> tuple[list[float], list[float], list[bool]]:
+    import gymnasium as gym
+
+    n = len(chunk)
+    kwargs = {k: v for k, v in env_kwargs.items() if k != "score"}
+    vec = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", split=split, score=True,
+                       **kwargs)
+    task = vec.unwrapped.task if hasattr(vec, "unwrapped") else vec.task
+    refs = [sampler.make(kind, seed, task.model.fs_hz, task.spec.m) for kind, seed in chunk]
+    obs, _ = vec.reset(seed=0, options={"reference": refs})
+    done = np.zeros(n, dtype=bool)
+    score = np.full(n, np.nan)
+    rmse = np.full(n, np.nan)
+    crashed = np.zeros(n, dtype=bool)
+    limit = max(1, max(ref.force_n.size for ref in refs) // task.action_hold + 2)
+    for _ in range(limit):
+        if batched:
+            actions = np.asarray(policy(obs), dtype=np.float64).reshape(n, 1)
+        else:
+            actions = np.stack([np.asarray(policy(o), dtype=np.float64).reshape(1) for o in obs])
+        actions[done] = 0.0
+        obs, _, terminated, truncated, info = vec.step(actions)
+        ended = (terminated | truncated) & ~done
+        if np.any(ended):
+            if not np.all(info.get("_score", np.zeros(n, dtype=bool))[ended]):
+                raise RuntimeError(f"{env_id}: an episode ended without a score "
+                                   "(a max_episode_steps shorter than the reference?)")
+            score[ended] = info["score"][ended]
+            rmse[ended] = info["rmse_n"][ended]
+            crashed[ended] = terminated[ended]
+            done |= ended
+        if done.all():
+            break
+    vec.close()
+    if not done.all():
+        raise RuntimeError(f"{env_id}: {int((~done).sum())} episodes did not end within {limit} steps")
+    return score.tolist(), rmse.tolist(), crashed.tolist()
+
+
+class OptimumReplay:
+    """The held optimum of each reference as a batched, stateful policy (it needs the references).
+
+    ``policy(obs)`` returns, for the ``k``-th call, every reference's ``k``-th held drive over ``v_max``
+    (float64, so the replay is not rounded to float32). Solves one QP per reference (not cached).
+    """
+
+    def __init__(self, env_id: str, pairs: list[tuple[str, int]], sampler: Any, **env_kwargs: Any) -> None:
+        import gymnasium as gym
+
+        env = gym.make(env_id, score=False, **env_kwargs)
+        task = env.unwrapped.task
+        env.close()
+        self.actions = []
+        for kind, seed in pairs:
+            ep = task.episode(np.random.default_rng(0), sampler.make(kind, seed, task.model.fs_hz, task.spec.m))
+            drive = optimum_drive_v(task.model, ep.reference_n, v_max_v=task.v_clip_v, action_hold=task.action_hold)
+            self.actions.append(drive[:: task.action_hold] / task.spec.v_max)
+        self.k = 0
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        if len(obs) != len(self.actions):
+            raise ValueError(f"OptimumReplay: {len(self.actions)} references, called with {len(obs)} observations")
+        out = np.array([a[self.k] if self.k < a.size else 0.0 for a in self.actions], dtype=np.float64)[:, None]
+        self.k += 1
+        return out
+
+
+def evaluate_optimum(env_id: str, n_episodes: int | None = None, split: str = "test", **env_kwargs: Any) -> Evaluation:
+    """Replay each reference's held optimum through :func:`evaluate_policy` (score 1 up to the solver's tolerance)."""
+    sampler, pairs = split_references(env_id, split, n_episodes, **env_kwargs)
+    replay = OptimumReplay(env_id, pairs, sampler, **env_kwargs)
+    return evaluate_policy(replay, env_id, len(pairs), split, batched=True, batch=len(pairs), **env_kwargs)
+
+
+def write_optimum_file(env_id: str, splits: tuple[str, ...] = ("validation", "test"), path: Path | None = None, *,
+                       n_episodes: int | None = None, progress: bool = False, command: str = "") -> Path:
+    """Solve the optimum of every reference of ``splits`` of ``env_id`` afresh and write them to ``path``.
+
+    ``path`` (default :data:`OPTIMUM_FILE`) keeps the groups it already holds for the same model (other
+    ids, other versions); the file is rewritten atomically after each split, so a cut-short run keeps
+    what it solved. ``n_episodes``: only the first N references of each split (tests).
+    """
+    import time
+
+    import gymnasium as gym
+
+    from shaker_env.io import atomic_write_text
+
+    file = Path(path) if path is not None else OPTIMUM_FILE
+    env = gym.make(env_id, score=False)
+    task = env.unwrapped.task
+    env.close()
+    model_id = _shipped_model(task.model)
+    hold = task.action_hold if task.score_hold else 1
+    groups: dict[str, dict[str, Any]] = {}
+    try:
+        old = json.loads(file.read_text())
+    except (OSError, ValueError):
+        old = None
+    if isinstance(old, dict) and old.get("format") == OPTIMUM_FORMAT and old.get("model") == model_id:
+        for g in old.get("groups", []):
+            groups[_group_key((g["generator_version"], g["kind"], 0, json.dumps(g["params"], sort_keys=True),
+                               g["n_samples"], float(g["offset_n"])), g["v_max_v"], g["action_hold"])] = g
+    t0 = time.perf_counter()
+    for split in splits:
+        sampler, pairs = split_references(env_id, split, n_episodes)
+        for k, (kind, seed) in enumerate(pairs):
+            ep = task.episode(np.random.default_rng(0), sampler.make(kind, seed, task.model.fs_hz, task.spec.m))
+            key = episode_key(ep)
+            assert key is not None
+            opt = optimum_rmse_n(task.model, ep.reference_n, v_max_v=task.v_clip_v, action_hold=hold, key=key,
+                                 shipped=False)
+            zero = math.sqrt(float(np.dot(ep.reference_n, ep.reference_n)) / ep.n)
+            gk = _group_key(key, task.v_clip_v, hold)
+            group = groups.setdefault(gk, {"generator_version": key[0], "kind": key[1],
+                                           "params": json.loads(key[3]), "n_samples": key[4], "offset_n": key[5],
+                                           "v_max_v": float(task.v_clip_v), "action_hold": hold, "optima": {}})
+            group.setdefault("ids", [])
+            if env_id not in group["ids"]:
+                group["ids"].append(env_id)
+            group["optima"][str(seed)] = [opt, zero]
+            if progress and (k + 1) % 20 == 0:
+                print(f"{split}: {k + 1}/{len(pairs)} optima ({time.perf_counter() - t0:.0f} s)", flush=True)
+        doc = {"format": OPTIMUM_FORMAT,
+               "about": "rmse_optimum_n and rmse_zero_n (N) per seed of the -v1 validation/test references, keyed "
+                        "by generator version, kind, parameters, samples, offset, v_max and hold "
+                        "(shaker_env.score.reference_key)",
+               "model": model_id, "tolerance": SCORE_TOLERANCE, "command": command,
+               "groups": [{**g, "optima": dict(sorted(g["optima"].items(), key=lambda kv: int(kv[0])))}
+                          for g in groups.values()]}
+        file.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write_text(file, json.dumps(doc, separators=(",", ":")) + "\n")
+        _SHIPPED.pop(str(file), None)
+    return file

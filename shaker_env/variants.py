@@ -47,11 +47,12 @@ for the held ones.
 zero force after the crash sample); truncation after the reference's last sample, which is exactly
 ``max_episode_steps``.
 
-**Split** (``split="train"`` by default, ``"test"`` for evaluation): the test split is seeds
-:data:`shaker_env.env.TEST_SEEDS` (1000-1099, which holds every Table 1 config's evaluation seed
-1001-1016) of each of the variant's kinds, the train split seeds 10 000 to 2^31 - 2; disjoint by
-construction, and the reference of an episode is a function of the reset seed.
-``SyntheticReferences.enumerate(n)`` lists the test split in its fixed order.
+**Split** (``split="train"`` by default, ``"validation"`` for every selection, ``"test"`` for the
+reported score): the test split is seeds :data:`shaker_env.env.TEST_SEEDS` (1000-1099, which holds every
+Table 1 config's evaluation seed 1001-1016) of each of the variant's kinds, the validation split seeds
+:data:`shaker_env.env.VALIDATION_SEEDS` (2000-2099), the train split seeds 10 000 to 2^31 - 2; disjoint
+by construction, and the reference of an episode is a function of the reset seed.
+``SyntheticReferences.enumerate(n)`` lists a split in its fixed order.
 
 **Score** (``score=True`` in every ``-v1`` id; :mod:`shaker_env.score`): at the end of an episode
 ``info`` has ``rmse_n``, ``rmse_zero_n``, ``rmse_optimum_n`` (the QP optimum under the variant's own

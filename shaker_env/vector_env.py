@@ -355,7 +355,7 @@ class ShakerForceVectorEnv(VectorEnv):
             elif terminated[j]:
                 tail = ep.reference_n[self._pos[j] - j * self._capacity:]
                 sse += float(np.dot(tail, tail))
-            for key, value in _score.score_info(self.task, ep.reference_n, sse).items():
+            for key, value in _score.score_info(self.task, ep.reference_n, sse, _score.episode_key(ep)).items():
                 values[key][j] = value
         for key in SCORE_KEYS:
             info[key] = values[key]
