@@ -1,22 +1,34 @@
-"""Learning curves of the RL baselines: test-split score vs env steps, mean and spread over seeds.
+"""RL baselines on the whole test split, selected on the validation split, and the leaderboard generated from them.
 
-    python scripts/rl_baselines.py --env ShakerForceRL-v1 --algos ppo,bc,sac --seeds 0,1,2 \
-        --timesteps ppo=163840,sac=24000 --eval-every ppo=40960,sac=8000 --eval-episodes 8 \
-        --bc-references 10 --bc-epochs 100 --out results/rl_baselines   # the committed curves (~45 min)
+    python scripts/rl_baselines.py --env ShakerForceRL-v1 --algos zero,optimum,bc,ppo --seeds 0,1,2 \
+        --timesteps ppo=327680 --eval-every ppo=20480 --bc-references 10 --bc-epochs 100 \
+        --out results/rl_leaderboard                                  # the committed table
+    python scripts/rl_baselines.py --from-json results/rl_leaderboard.json --out results/rl_leaderboard
     python scripts/rl_baselines.py --env ShakerForceWalking-v1 --algos ppo,bc --seeds 0 \
-        --timesteps 20000 --eval-every 5000 --eval-episodes 8 --out results/rl_pilot   # a pilot
+        --timesteps 20000 --eval-every 5000 --eval-episodes 40 --out results/rl_pilot2   # a pilot
+
+Each learning algo (ppo, sac, td3) is scored on the **validation** split every ``--eval-every`` env steps
+(``--eval-episodes`` references, default all 400); the checkpoint with the best validation score is
+kept (``baselines.rl.train``) and that agent alone is then scored once on **every test reference**
+(``--test-episodes`` to shorten it). ``bc`` is scored on the whole test split; ``zero`` (no drive, 0 by
+construction) on the whole test split; ``optimum`` replays the held optimum on the first
+``--optimum-episodes`` test references (1 by definition; it solves one QP per reference).
 
 ``--timesteps``/``--eval-every`` take N or one per algo (``ppo=N,sac=M``; without ``--timesteps`` each
-algo runs its file's ``n_timesteps``). Writes ``OUT.json`` (every curve with its per-evaluation walls and
-its training wall, evaluations excluded; BC's runs; a per-algo ``summary``; the command), ``OUT.csv`` (algo, seed, steps,
-mean_score) and ``OUT.png`` (mean over seeds, shaded min..max; BC as a horizontal line at its
-mean score, shaded min..max, and the 0.5 line). Torch runs with ``--threads`` threads (default 1).
+algo runs its file's ``n_timesteps``). Writes ``OUT.json`` (every validation curve with its walls and
+gradient updates, every test score, a per-method ``summary``, the command), ``OUT.csv`` (algo, seed,
+steps, validation mean), ``OUT.png`` (the validation curves, the test scores of the kept checkpoints)
+and ``OUT.md``, the leaderboard: id, method, env steps, training wall, seeds, the mean test score with a
+95 % CI over the whole split (the per-reference mean over seeds), the per-seed range, per-kind means
+and the exact command. ``--from-json`` rewrites the CSV, PNG and leaderboard from a results JSON.
+Torch runs with ``--threads`` threads (default 1).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -28,70 +40,127 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import shaker_env  # noqa: E402,F401  (registers the ids)
 from shaker_env.io import atomic_write_png, atomic_write_text  # noqa: E402
 
+LEARNERS = ("ppo", "sac", "td3")
+METHODS = ("zero", "optimum", "bc", *LEARNERS)
+#: the leaderboard's rows, in order (a method absent from the JSON is listed as not re-measured)
+BOARD = ("zero", "optimum", "bc", "ppo", "sac")
+
 
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point."""
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--env", default="ShakerForceRL-v1")
-    parser.add_argument("--algos", default="ppo,sac,bc", help="comma-separated: ppo, sac, td3, bc")
+    parser.add_argument("--algos", default="zero,optimum,bc,ppo", help=f"comma-separated: {', '.join(METHODS)}")
     parser.add_argument("--seeds", default="0,1,2")
     parser.add_argument("--timesteps", type=str,
                         help="override n_timesteps: N for every algo, or per algo as ppo=81920,sac=24000")
-    parser.add_argument("--eval-every", type=str, default="50000",
-                        help="env steps between test-split evaluations: N, or per algo as ppo=20480,sac=8000")
-    parser.add_argument("--eval-episodes", type=int, default=12)
+    parser.add_argument("--eval-every", type=str, default="20480",
+                        help="env steps between validation evaluations: N, or per algo as ppo=20480,sac=8000")
+    parser.add_argument("--eval-episodes", type=int, default=None,
+                        help="validation references per evaluation (default: all)")
+    parser.add_argument("--test-episodes", type=int, default=None, help="test references scored (default: all)")
+    parser.add_argument("--optimum-episodes", type=int, default=8, help="test references the optimum is replayed on")
     parser.add_argument("--bc-references", type=int, default=40)
     parser.add_argument("--bc-epochs", type=int, default=200)
     parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--out", default="results/rl_baselines")
+    parser.add_argument("--out", default="results/rl_leaderboard")
     parser.add_argument("--save-agents", help="directory for the trained agents (zip + VecNormalize pickle)")
-    parser.add_argument("--from-json", help="only rewrite OUT.csv and OUT.png from this results JSON")
+    parser.add_argument("--from-json", help="only rewrite OUT.csv, OUT.png and OUT.md from this results JSON")
     args = parser.parse_args(argv)
     if args.from_json:
-        write_outputs(json.loads(Path(args.from_json).read_text()), Path(args.out))
+        try:
+            doc = json.loads(Path(args.from_json).read_text())
+        except (OSError, ValueError) as exc:
+            print(f"rl_baselines: --from-json {args.from_json}: cannot read the results JSON: {exc}", file=sys.stderr)
+            return 2
+        if not isinstance(doc, dict) or "curves" not in doc or "env_id" not in doc:
+            print(f"rl_baselines: --from-json {args.from_json}: expected a results JSON with env_id and curves",
+                  file=sys.stderr)
+            return 2
+        doc["summary"] = summarise(doc)
+        write_outputs(doc, Path(args.out))
         return 0
 
-    from baselines.bc import train_bc
-    from baselines.rl import evaluate_agent, train
-
     algos = [a.strip() for a in args.algos.split(",") if a.strip()]
-    seeds = [int(s) for s in args.seeds.split(",")]
+    unknown = [a for a in algos if a not in METHODS]
+    if unknown:
+        parser.error(f"--algos: unknown {unknown}; expected among {', '.join(METHODS)}")
     try:
+        seeds = [int(s) for s in args.seeds.split(",")]
         timesteps = per_algo(args.timesteps, "--timesteps", algos)
         eval_every = per_algo(args.eval_every, "--eval-every", algos)
     except ValueError as exc:
         parser.error(str(exc))
-    curves, bc_runs = [], []
-    start = time.perf_counter()
     command = "python scripts/rl_baselines.py " + " ".join(argv if argv is not None else sys.argv[1:])
+    doc = run(args, algos, seeds, timesteps, eval_every, command)
+    write_outputs(doc, Path(args.out))
+    return 0
+
+
+def run(args: argparse.Namespace, algos: list[str], seeds: list[int], timesteps: dict[str, int],
+        eval_every: dict[str, int], command: str) -> dict:
+    """Train and score every requested method; the results document (written after every run)."""
+    from baselines.bc import train_bc
+    from baselines.rl import evaluate_agent, train
+    from shaker_env.score import evaluate_optimum, evaluate_policy
+
+    curves: list[dict] = []
+    runs: list[dict] = []
+    start = time.perf_counter()
 
     def document() -> dict:
-        doc = {"env_id": args.env, "command": command, "eval_episodes": args.eval_episodes, "curves": curves,
-               "bc": bc_runs, "wall_s": time.perf_counter() - start}
+        doc = {"env_id": args.env, "command": command, "eval_episodes": args.eval_episodes,
+               "test_episodes": args.test_episodes, "curves": curves, "runs": runs,
+               "wall_s": time.perf_counter() - start}
         doc["summary"] = summarise(doc)
         return doc
+
+    def test_record(method: str, seed: int | None, result, **extra) -> dict:
+        lo, hi = result.confidence_interval()
+        row = {"method": method, "seed": seed, "split": result.split, "episodes": len(result.scores),
+               "mean_score": result.mean, "ci95": [lo, hi], "per_kind": result.per_kind(), "scores": result.scores,
+               "references": [list(r) for r in result.references], "crashed": int(sum(result.crashed)), **extra}
+        runs.append(row)
+        print(f"{method} seed {seed}: test score {result.mean:.3f} (95 % CI {lo:.3f} .. {hi:.3f}) on "
+              f"{len(result.scores)} references", flush=True)
+        return row
+
     for algo in algos:
-        for seed in seeds:
+        if algo == "zero":
+            t0 = time.perf_counter()
+            result = evaluate_policy(lambda obs: np.zeros((len(obs), 1)), args.env, args.test_episodes, "test",
+                                     batched=True)
+            test_record("zero", None, result, steps=0, train_wall_s=0.0, eval_wall_s=time.perf_counter() - t0)
+        elif algo == "optimum":
+            t0 = time.perf_counter()
+            result = evaluate_optimum(args.env, args.optimum_episodes, "test")
+            test_record("optimum", None, result, steps=0, train_wall_s=0.0, eval_wall_s=time.perf_counter() - t0)
+        for seed in seeds if algo not in ("zero", "optimum") else []:
             if algo == "bc":
                 t0 = time.perf_counter()
                 agent, norm, stats = train_bc(args.env, n_references=args.bc_references, epochs=args.bc_epochs,
                                               seed=seed, threads=args.threads)
                 train_wall_s = time.perf_counter() - t0
-                result = evaluate_agent(agent, args.env, args.eval_episodes, norm)
-                lo, hi = result.confidence_interval()
-                bc_runs.append({"seed": seed, "mean_score": result.mean, "ci95": [lo, hi], "scores": result.scores,
-                                "n_pairs": stats["n_pairs"], "final_mse": stats["final_mse"],
-                                "train_references": stats["references"], "train_wall_s": train_wall_s,
-                                "wall_s": time.perf_counter() - t0})
-                print(f"bc seed {seed}: test score {result.mean:.3f} (95 % CI {lo:.3f} .. {hi:.3f})", flush=True)
+                t1 = time.perf_counter()
+                result = evaluate_agent(agent, args.env, args.test_episodes, norm)
+                test_record("bc", seed, result, steps=0, train_wall_s=train_wall_s,
+                            eval_wall_s=time.perf_counter() - t1, n_pairs=stats["n_pairs"],
+                            final_mse=stats["final_mse"], train_references=stats["references"])
             else:
                 agent, norm, curve = train(algo, args.env, timesteps=timesteps.get(algo), seed=seed,
-                                           eval_every=eval_every.get(algo) or 50_000,
+                                           eval_every=eval_every.get(algo) or 20_480,
                                            eval_episodes=args.eval_episodes, threads=args.threads)
-                curves.append(curve.as_dict())
-                print(f"{algo} seed {seed}: test score {curve.as_dict()['mean_score'][-1]:.3f} after "
-                      f"{curve.steps[-1]} steps ({curve.train_wall_s:.0f} s training, "
-                      f"{sum(curve.eval_s):.0f} s evaluating)", flush=True)
+                d = curve.as_dict()
+                curves.append(d)
+                print(f"{algo} seed {seed}: best validation {max(d['mean_score']):.3f} at {d['best_step']} of "
+                      f"{d['steps'][-1]} steps ({d['train_wall_s']:.0f} s training, {sum(d['eval_s']):.0f} s "
+                      "validating)", flush=True)
+                t1 = time.perf_counter()
+                result = evaluate_agent(agent, args.env, args.test_episodes, norm)
+                test_record(algo, seed, result, steps=d["steps"][-1], best_step=d["best_step"],
+                            train_wall_s=d["train_wall_s"], eval_wall_s=time.perf_counter() - t1,
+                            gradient_updates=d["gradient_updates_total"],
+                            best_validation=max(d["mean_score"]))
             if args.save_agents:
                 out_dir = Path(args.save_agents)
                 out_dir.mkdir(parents=True, exist_ok=True)
@@ -99,8 +168,7 @@ def main(argv: list[str] | None = None) -> int:
                 if norm is not None:
                     norm.save(str(out_dir / f"{algo}_{args.env}_seed{seed}_vecnormalize.pkl"))
             write_outputs(document(), Path(args.out))  # after every run: a cut-short run keeps what it did
-    write_outputs(document(), Path(args.out))
-    return 0
+    return document()
 
 
 def per_algo(value: str | None, flag: str, algos: list[str]) -> dict[str, int]:
@@ -129,39 +197,93 @@ def per_algo(value: str | None, flag: str, algos: list[str]) -> dict[str, int]:
 
 
 def summarise(doc: dict) -> dict[str, dict]:
-    """Per algo: final env steps, the mean over seeds of the final test score, its min and max, the
-    training wall per seed (s, evaluations excluded) and the number of seeds."""
+    """Per method: the test score over the whole split and its seeds.
+
+    ``mean_score`` is the mean over seeds of each seed's test mean; ``ci95`` the Student-t 95 % interval
+    of the per-reference scores averaged over seeds (the references are the sample); ``min_score`` /
+    ``max_score`` the seeds' range; ``per_kind`` the per-kind means averaged over seeds; ``steps`` and
+    ``train_wall_s`` per seed.
+    """
+    from scipy import stats
+
     out: dict[str, dict] = {}
-    for algo in sorted({c["algo"] for c in doc["curves"]}):
-        runs = [c for c in doc["curves"] if c["algo"] == algo]
-        final = [c["mean_score"][-1] for c in runs]
-        walls = [c.get("train_wall_s", c["wall_s"][-1]) for c in runs]
-        out[algo] = {"steps": [c["steps"][-1] for c in runs], "seeds": [c["seed"] for c in runs],
-                     "final_scores": final, "mean_score": float(np.mean(final)), "min_score": float(np.min(final)),
-                     "max_score": float(np.max(final)), "train_wall_s": walls}
-    if doc["bc"]:
-        final = [r["mean_score"] for r in doc["bc"]]
-        out["bc"] = {"steps": [0 for _ in doc["bc"]], "seeds": [r["seed"] for r in doc["bc"]],
-                     "final_scores": final, "mean_score": float(np.mean(final)), "min_score": float(np.min(final)),
-                     "max_score": float(np.max(final)),
-                     "train_wall_s": [r.get("train_wall_s", r["wall_s"]) for r in doc["bc"]],
-                     "n_pairs": [r["n_pairs"] for r in doc["bc"]]}
+    for method in [m for m in METHODS if any(r["method"] == m for r in doc.get("runs", []))]:
+        rows = [r for r in doc["runs"] if r["method"] == method]
+        n = min(len(r["scores"]) for r in rows)
+        per_ref = np.mean([r["scores"][:n] for r in rows], axis=0)
+        half = float(stats.t.ppf(0.975, n - 1) * per_ref.std(ddof=1) / math.sqrt(n)) if n > 1 else 0.0
+        finals = [r["mean_score"] for r in rows]
+        kinds = list(rows[0]["per_kind"])
+        entry = {"episodes": n, "split": rows[0]["split"], "seeds": [r["seed"] for r in rows],
+                 "final_scores": finals, "mean_score": float(np.mean(finals)),
+                 "ci95": [float(per_ref.mean() - half), float(per_ref.mean() + half)],
+                 "min_score": float(np.min(finals)), "max_score": float(np.max(finals)),
+                 "per_kind": {k: float(np.mean([r["per_kind"][k] for r in rows])) for k in kinds},
+                 "steps": [r.get("steps", 0) for r in rows], "train_wall_s": [r.get("train_wall_s", 0.0) for r in rows]}
+        for key in ("best_step", "gradient_updates", "best_validation", "n_pairs"):
+            if all(key in r for r in rows):
+                entry[key] = [r[key] for r in rows]
+        out[method] = entry
     return out
 
 
 def write_outputs(doc: dict, out: Path) -> None:
-    """``OUT.json``, ``OUT.csv`` (algo,seed,steps,mean_score) and ``OUT.png`` from the results document."""
+    """``OUT.json``, ``OUT.csv`` (algo,seed,steps,validation mean), ``OUT.png`` and ``OUT.md`` (the leaderboard)."""
     out.parent.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out.with_suffix(".json"), json.dumps(doc, indent=1) + "\n")
-    lines = ["algo,seed,steps,mean_score"]
+    lines = ["algo,seed,steps,validation_mean_score"]
     lines += [f"{c['algo']},{c['seed']},{s},{m:.6g}" for c in doc["curves"] for s, m in zip(c["steps"], c["mean_score"])]
-    lines += [f"bc,{r['seed']},0,{r['mean_score']:.6g}" for r in doc["bc"]]
     atomic_write_text(out.with_suffix(".csv"), "\n".join(lines) + "\n")
+    atomic_write_text(out.with_suffix(".md"), leaderboard(doc, out.with_suffix(".json").as_posix()))
     plot(doc, out.with_suffix(".png"))
 
 
+NAMES = {"zero": "zero drive", "optimum": "optimum (QP, held drives)", "bc": "BC (PPO network on the optimum's actions)",
+         "ppo": "PPO (`configs/rl/ppo.yaml`)", "sac": "SAC (`configs/rl/sac.yaml`)", "td3": "TD3"}
+
+
+def leaderboard(doc: dict, source: str = "results/rl_leaderboard.json") -> str:
+    """The leaderboard (Markdown) of a results document: one row per method of :data:`BOARD` (and td3 if run)."""
+    summary = doc.get("summary") or summarise(doc)
+    kinds: list[str] = []
+    for entry in summary.values():
+        kinds += [k for k in entry["per_kind"] if k not in kinds]
+    head = ["method", "env steps (kept / run)", "training wall per seed", "seeds",
+            "test score: mean (95 % CI)", "seed range", *kinds]
+    lines = [f"# {doc['env_id']}: leaderboard", "",
+             "Generated by `scripts/rl_baselines.py --from-json " + source + "` from `" + source + "` (do not edit by hand). Test split: every reference unless the row says otherwise; "
+             "selection (best checkpoint, early stop) on the validation split only. The CI is Student-t over "
+             "the references of the per-reference score averaged over seeds; seed range: the seeds' test means.",
+             "", "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for method in [*BOARD, *(m for m in summary if m not in BOARD)]:
+        if method not in summary:
+            lines.append(f"| {NAMES.get(method, method)} | not re-measured | | | | | " + " | ".join("" for _ in kinds) + " |")
+            continue
+        e = summary[method]
+        steps = "–"
+        if method in LEARNERS:
+            steps = ", ".join(f"{b / 1000:.0f} k / {s / 1000:.0f} k" for b, s in zip(e.get("best_step", e["steps"]), e["steps"]))
+            if "gradient_updates" in e:
+                steps += f" ({', '.join(str(g) for g in e['gradient_updates'])} gradient updates)"
+        walls = "–" if method in ("zero", "optimum") else f"{min(e['train_wall_s']):.0f} – {max(e['train_wall_s']):.0f} s"
+        seeds = "–" if e["seeds"] == [None] else ", ".join(str(s) for s in e["seeds"])
+        n = f" on {e['episodes']} refs" if method == "optimum" or (doc.get("test_episodes") and method != "zero") else ""
+        score = f"{_f(e['mean_score'])} ({_f(e['ci95'][0])} – {_f(e['ci95'][1])}){n}"
+        rng = "–" if len(e["final_scores"]) < 2 else f"{_f(e['min_score'])} – {_f(e['max_score'])}"
+        cells = [NAMES.get(method, method), steps, walls, seeds, score, rng,
+                 *(_f(e["per_kind"][k]) if k in e["per_kind"] else "" for k in kinds)]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "Command:", "", "```bash", doc.get("command", ""), "```", ""]
+    return "\n".join(lines)
+
+
+def _f(x: float) -> str:
+    """Three decimals without a negative zero."""
+    return f"{round(x, 3) + 0.0:.3f}"
+
+
 def plot(doc: dict, path: Path) -> None:
-    """Mean test score over seeds vs env steps (shaded min..max), BC as a line (shaded min..max)."""
+    """Mean validation score over seeds vs env steps (shaded min..max); each kept checkpoint's test score as a marker."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -174,20 +296,25 @@ def plot(doc: dict, path: Path) -> None:
         steps = np.array(runs[0]["steps"][:n])
         y = np.array([c["mean_score"][:n] for c in runs])
         line, = ax.plot(steps, y.mean(axis=0), marker="o", ms=3,
-                        label=f"{algo.upper()} ({len(runs)} seed{'s' if len(runs) > 1 else ''}, mean, min..max)")
+                        label=f"{algo.upper()} validation ({len(runs)} seed{'s' if len(runs) > 1 else ''}, mean, min..max)")
         ax.fill_between(steps, y.min(axis=0), y.max(axis=0), color=line.get_color(), alpha=0.2)
-    if doc["bc"]:
-        bc = np.array([r["mean_score"] for r in doc["bc"]])
-        ax.axhline(bc.mean(), color="k", ls="--",
-                   label=f"BC on the optimum ({len(bc)} seed{'s' if len(bc) > 1 else ''}, mean {bc.mean():.2f})")
-        ax.axhspan(bc.min(), bc.max(), color="k", alpha=0.08)
-    ax.axhline(0.5, color="grey", lw=0.8, ls="-.", label="0.5: halfway to the optimum")
+        for c in runs:
+            ax.plot(c["steps"], c["mean_score"], color=line.get_color(), lw=0.6, alpha=0.5)
+        tests = [r for r in doc.get("runs", []) if r["method"] == algo]
+        if tests:
+            ax.scatter([r.get("best_step", r.get("steps", 0)) for r in tests], [r["mean_score"] for r in tests],
+                       marker="*", s=80, color=line.get_color(), edgecolor="k", zorder=5,
+                       label=f"{algo.upper()} kept checkpoint, whole test split")
+    for r in [r for r in doc.get("runs", []) if r["method"] == "bc"][:1]:
+        bc = np.array([x["mean_score"] for x in doc["runs"] if x["method"] == "bc"])
+        ax.axhline(bc.mean(), color="k", ls="--", label=f"BC, whole test split (mean {bc.mean():.2f})")
+    ax.axhline(0.6, color="grey", lw=0.8, ls="-.", label="0.6: the target")
     ax.axhline(0.0, color="grey", lw=0.8)
     ax.axhline(1.0, color="grey", lw=0.8, ls=":")
     ax.set_xlabel("environment steps")
-    ax.set_ylabel("test-split score (0: zero drive, 1: optimum)")
+    ax.set_ylabel("score (0: zero drive, 1: optimum)")
     ax.set_title(doc["env_id"])
-    ax.legend(loc="lower right")
+    ax.legend(loc="lower right", fontsize=7)
     fig.tight_layout()
     atomic_write_png(path, fig)
     plt.close(fig)

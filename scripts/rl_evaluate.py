@@ -41,7 +41,11 @@ ALGOS = ("ppo", "sac", "td3")
 
 
 def load_policy(spec: str, vecnormalize: str | None) -> tuple[Any, bool]:
-    """``zero``, ``ALGO:PATH`` (an SB3 zip) or ``MODULE:NAME`` as ``(policy, batched)``."""
+    """``zero``, ``ALGO:PATH`` (an SB3 zip) or ``MODULE:NAME`` as ``(policy, batched)``.
+
+    Raises:
+        ValueError: naming the flag, for a missing file or an unknown policy.
+    """
     if spec == "zero":
         return (lambda obs: np.zeros((len(obs), 1), dtype=np.float32)), True
     head, _, tail = spec.partition(":")
@@ -52,7 +56,7 @@ def load_policy(spec: str, vecnormalize: str | None) -> tuple[Any, bool]:
 
         path = Path(tail)
         if not path.is_file():
-            raise SystemExit(f"--policy: {path}: no such agent file (an SB3 .zip)")
+            raise ValueError(f"--policy: {path}: no such agent file (an SB3 .zip)")
         agent = {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3}[head].load(str(path), device="cpu")
         norm = None
         if vecnormalize:
@@ -62,24 +66,29 @@ def load_policy(spec: str, vecnormalize: str | None) -> tuple[Any, bool]:
                 with open(vecnormalize, "rb") as f:
                     norm = pickle.load(f)
             except (OSError, pickle.UnpicklingError, EOFError) as exc:
-                raise SystemExit(f"--vecnormalize: {vecnormalize}: cannot read the VecNormalize pickle: {exc}") from None
+                raise ValueError(f"--vecnormalize: {vecnormalize}: cannot read the VecNormalize pickle: {exc}") from None
             norm.training = False
         return batched_policy(agent, norm), True
     if not tail:
-        raise SystemExit(f"--policy: expected zero, optimum, ALGO:PATH or MODULE:NAME, got {spec!r}")
+        raise ValueError(f"--policy: expected zero, optimum, ALGO:PATH or MODULE:NAME, got {spec!r}")
     try:
         return getattr(importlib.import_module(head), tail), False
     except (ImportError, AttributeError) as exc:
-        raise SystemExit(f"--policy: cannot load {spec!r}: {exc}") from None
+        raise ValueError(f"--policy: cannot load {spec!r}: {exc}") from None
 
 
 def report(result: Evaluation, wall_s: float) -> str:
     """The printed lines: references scored, mean with its 95 % CI, per-kind means, crashes."""
     lo, hi = result.confidence_interval()
-    kinds = ", ".join(f"{k} {v:.3f}" for k, v in result.per_kind().items())
-    return (f"{result.env_id} {result.split} split, {len(result.scores)} references: mean score {result.mean:.3f} "
-            f"(95 % CI {lo:.3f} .. {hi:.3f}); mean RMSE {np.mean(result.rmse_n):.2f} N; "
+    kinds = ", ".join(f"{k} {_f(v)}" for k, v in result.per_kind().items())
+    return (f"{result.env_id} {result.split} split, {len(result.scores)} references: mean score {_f(result.mean)} "
+            f"(95 % CI {_f(lo)} .. {_f(hi)}); mean RMSE {np.mean(result.rmse_n):.2f} N; "
             f"{sum(result.crashed)} crashed; {wall_s:.1f} s\n  per kind: {kinds}")
+
+
+def _f(x: float) -> str:
+    """Three decimals without a negative zero (zero drive's -1e-16)."""
+    return f"{round(x, 3) + 0.0:.3f}"
 
 
 def main(argv: list[str] | None = None) -> int:

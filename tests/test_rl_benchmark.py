@@ -307,13 +307,17 @@ def test_rl_baselines_per_algo_budgets_parse_and_reject_bad_entries() -> None:
             script.per_algo(bad, "--timesteps", ["ppo", "sac"])
 
 
-def test_rl_baselines_summary_is_the_final_scores_over_seeds() -> None:
+def test_rl_baselines_summary_is_the_test_scores_over_seeds() -> None:
     script = _rl_baselines_script()
-    curves = [{"algo": "ppo", "seed": k, "steps": [0, 10, 20], "mean_score": [0.0, 0.2, final],
-               "wall_s": [1.0, 5.0, 9.0], "train_wall_s": 6.0 + k} for k, final in enumerate((0.4, 0.6, 0.8))]
-    bc = [{"seed": 0, "mean_score": 0.7, "wall_s": 3.0, "train_wall_s": 2.0, "n_pairs": 100}]
-    summary = script.summarise({"curves": curves, "bc": bc})
+    kinds = {"walking": 0.0}
+    runs = [{"method": "ppo", "seed": k, "split": "test", "mean_score": final, "scores": [final - 0.1, final + 0.1],
+             "per_kind": {"walking": final}, "steps": 20, "train_wall_s": 6.0 + k}
+            for k, final in enumerate((0.4, 0.6, 0.8))]
+    runs.append({"method": "bc", "seed": 0, "split": "test", "mean_score": 0.7, "scores": [0.7, 0.7],
+                 "per_kind": kinds, "steps": 0, "train_wall_s": 2.0, "n_pairs": 100})
+    summary = script.summarise({"curves": [], "runs": runs})
     assert summary["ppo"]["mean_score"] == pytest.approx(0.6)
     assert (summary["ppo"]["min_score"], summary["ppo"]["max_score"]) == (0.4, 0.8)
     assert summary["ppo"]["steps"] == [20, 20, 20] and summary["ppo"]["train_wall_s"] == [6.0, 7.0, 8.0]
     assert summary["bc"]["mean_score"] == 0.7 and summary["bc"]["train_wall_s"] == [2.0]
+    assert summary["bc"]["n_pairs"] == [100]

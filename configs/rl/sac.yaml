@@ -1,8 +1,12 @@
 # SAC for the RL-friendly variants, RL-Baselines3-Zoo style (see ppo.yaml). Read by scripts/rl_baselines.py.
+# The budget in gradient updates: n_timesteps / train_freq * gradient_steps after learning_starts
+# (baselines.rl.train records them per evaluation as gradient_updates).
 ShakerForceRL-v1: &sac
   n_envs: 1
-  n_timesteps: 24000        # one gradient step per env step: about 50 steps/s here, 458-485 s per seed
-                            # (results/rl_baselines.json; test score 0.19 over 3 seeds, one seed 0.01)
+  n_timesteps: 48000        # env steps; (48000 - 2000) / 4 * 2 = 23 000 gradient updates, as many as the
+                            # earlier 24 k-step run (train_freq 1, gradient_steps 1: ~50 steps/s here, CPU-
+                            # bound by the updates) had, for twice the env steps
+  patience: 8
   policy: MlpPolicy
   normalize: true
   normalize_reward: false
@@ -12,8 +16,8 @@ ShakerForceRL-v1: &sac
   learning_starts: 2000
   tau: 0.005
   gamma: 0.98
-  train_freq: 1
-  gradient_steps: 1
+  train_freq: 4             # env steps between updates
+  gradient_steps: 2         # gradient updates per train_freq
   ent_coef: auto
   use_sde: false
   policy_kwargs:

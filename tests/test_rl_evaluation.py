@@ -1,0 +1,222 @@
+"""Citable RL results (issue 20): three disjoint splits, the shipped optima, whole-split evaluation,
+validation-only selection and the leaderboard."""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import json
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import shaker_env
+from shaker_env import score
+from shaker_env.env import SPLIT_SEEDS, SyntheticReferences
+from shaker_env.references import synthetic
+from shaker_env.variants import REFERENCE_VERSION
+
+gym.register_envs(shaker_env)
+ROOT_DIR = Path(__file__).resolve().parents[1]
+#: 2 s references (300 held steps) for the tests that solve QPs
+SHORT = {"reference_params": {"duration_s": 2.0, "ramp_s": 0.5}}
+
+
+@pytest.fixture
+def fresh_cache(monkeypatch):
+    """An empty optimum cache and shipped-file table for this test (and none left behind)."""
+    monkeypatch.setattr(score, "_CACHE", type(score._CACHE)())
+    monkeypatch.setattr(score, "_SHIPPED", {})
+
+
+def _digest(ref) -> str:
+    return hashlib.sha1(np.ascontiguousarray(ref.force_n).tobytes()).hexdigest()
+
+
+def test_the_three_splits_are_disjoint_by_seed_and_by_reference() -> None:
+    kinds = ("walking", "static_random")
+    samplers = {s: SyntheticReferences(kinds, {"duration_s": 2.0, "ramp_s": 0.5}, s) for s in SPLIT_SEEDS}
+    seeds = {s: {seed for _, seed in sp.enumerate(2 * 100)} for s, sp in samplers.items()}
+    drawn = {s: {sp.draw_seed(np.random.default_rng(k))[1] for k in range(300)} for s, sp in samplers.items()}
+    for a in SPLIT_SEEDS:
+        assert all(seed in SPLIT_SEEDS[a] for seed in drawn[a] | seeds[a])
+        for b in SPLIT_SEEDS:
+            if a < b:
+                ra, rb = SPLIT_SEEDS[a], SPLIT_SEEDS[b]
+                assert max(ra.start, rb.start) >= min(ra.stop, rb.stop), (a, b)  # the ranges do not overlap
+                assert seeds[a].isdisjoint(seeds[b]) and drawn[a].isdisjoint(drawn[b]), (a, b)
+    assert samplers["validation"].split_size == samplers["test"].split_size == 200
+    # by reference: no reference of one split is a reference of another (what an agent could memorise)
+    digests = {s: {_digest(sp.make(kind, seed)) for kind, seed in sp.enumerate(60)} for s, sp in samplers.items()}
+    assert all(len(d) == 60 for d in digests.values())
+    assert digests["train"].isdisjoint(digests["validation"])
+    assert digests["train"].isdisjoint(digests["test"])
+    assert digests["validation"].isdisjoint(digests["test"])
+    env = gym.make("ShakerForceWalking-v1", split="validation", score=False)
+    env.reset(seed=5)
+    assert env.unwrapped.episode.reference.meta["seed"] in SPLIT_SEEDS["validation"]
+
+
+def test_the_shipped_optima_cover_both_splits_and_equal_a_fresh_solve(fresh_cache) -> None:
+    doc = json.loads(score.OPTIMUM_FILE.read_text())
+    assert score.OPTIMUM_FILE.stat().st_size < 200_000  # a small file
+    table = score.shipped_optima()
+    env = gym.make("ShakerForceRL-v1", split="test", score=False)
+    task = env.unwrapped.task
+    assert table["model"] == score._shipped_model(task.model)
+    assert {g["generator_version"] for g in doc["groups"]} == {REFERENCE_VERSION}  # rewrite it on a version bump
+    for split in ("validation", "test"):
+        sampler, pairs = score.split_references("ShakerForceRL-v1", split)
+        assert len(pairs) == 400
+        eps = {pair: task.episode(np.random.default_rng(0), sampler.make(*pair, task.model.fs_hz, task.spec.m))
+               for pair in pairs[:8]}
+        for (kind, seed), ep in eps.items():
+            key = score.episode_key(ep)
+            entry = table["groups"][score._group_key(key, task.v_clip_v, task.action_hold)][seed]
+            assert entry[1] == pytest.approx(np.sqrt(np.mean(ep.reference_n ** 2)), rel=1e-12)
+        # a fresh solve on a sample (one reference per kind and split: 0.5-1 s each)
+        for (kind, seed), ep in list(eps.items())[:2] if split == "validation" else list(eps.items())[2:4]:
+            key = score.episode_key(ep)
+            fresh = score.optimum_rmse_n(task.model, ep.reference_n, v_max_v=task.v_clip_v,
+                                         action_hold=task.action_hold, key=key, shipped=False)
+            shipped = score.optimum_rmse_n(task.model, ep.reference_n, v_max_v=task.v_clip_v,
+                                           action_hold=task.action_hold, key=key)
+            assert shipped == pytest.approx(fresh, rel=1e-6), (split, kind, seed)
+
+
+def test_a_new_generator_version_or_a_changed_reference_is_solved_afresh(tmp_path, monkeypatch, fresh_cache) -> None:
+    file = tmp_path / "optima.json"
+    score.write_optimum_file("ShakerForceWalking-v1", ("test",), file, n_episodes=1)
+    monkeypatch.setattr(score, "OPTIMUM_FILE", file)
+    env = gym.make("ShakerForceWalking-v1", split="test", score=False)
+    task = env.unwrapped.task
+    ep = task.episode(np.random.default_rng(0), synthetic("walking", seed=1000, version=1, duration_s=5.0))
+    key = score.episode_key(ep)
+    solved = json.loads(file.read_text())["groups"][0]["optima"]["1000"][0]
+
+    calls = []
+    real = score.optimum_drive_v
+
+    def counting(*args, **kwargs):
+        calls.append(1)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(score, "optimum_drive_v", counting)
+    hold = task.action_hold
+    assert score.optimum_rmse_n(task.model, ep.reference_n, v_max_v=task.v_clip_v, action_hold=hold, key=key) == solved
+    assert not calls  # read from the file
+    # the generator's version 2 makes another reference under another key: solved, not read
+    ep2 = task.episode(np.random.default_rng(0), synthetic("walking", seed=1000, version=2, duration_s=5.0))
+    key2 = score.episode_key(ep2)
+    assert key2[0] == 2 and key2[1:3] == key[1:3]
+    v2 = score.optimum_rmse_n(task.model, ep2.reference_n, v_max_v=task.v_clip_v, action_hold=hold, key=key2)
+    assert len(calls) == 1 and v2 != solved
+    # a version-1 generator that changed without a version bump: its RMS no longer matches, so it is solved
+    doc = json.loads(file.read_text())
+    doc["groups"][0]["optima"]["1000"] = [123.0, doc["groups"][0]["optima"]["1000"][1] * 1.01]
+    file.write_text(json.dumps(doc))
+    monkeypatch.setattr(score, "_SHIPPED", {})
+    monkeypatch.setattr(score, "_CACHE", type(score._CACHE)())
+    again = score.optimum_rmse_n(task.model, ep.reference_n, v_max_v=task.v_clip_v, action_hold=hold, key=key)
+    assert len(calls) == 2 and again == pytest.approx(solved, rel=1e-6)
+    # and a matching entry is what the score uses (123 N is read back, not solved)
+    doc["groups"][0]["optima"]["1000"][1] = float(np.sqrt(np.mean(ep.reference_n ** 2)))
+    file.write_text(json.dumps(doc))
+    monkeypatch.setattr(score, "_SHIPPED", {})
+    monkeypatch.setattr(score, "_CACHE", type(score._CACHE)())
+    assert score.optimum_rmse_n(task.model, ep.reference_n, v_max_v=task.v_clip_v, action_hold=hold, key=key) == 123.0
+    assert len(calls) == 2
+
+
+def test_zero_and_optimum_policies_score_zero_and_one(fresh_cache) -> None:
+    zero = score.evaluate_policy(lambda obs: np.zeros((len(obs), 1)), "ShakerForceRL-v1", 8, "test", batched=True)
+    assert len(zero.scores) == 8 and max(abs(s) for s in zero.scores) < 1e-6
+    assert set(zero.per_kind()) == {"bouncing", "walking", "static_random", "in_motion_random"}
+    single = score.evaluate_policy(lambda obs: np.zeros(1), "ShakerForceRL-v1", 2, "validation")
+    assert max(abs(s) for s in single.scores) < 1e-6 and single.split == "validation"
+    opt = score.evaluate_optimum("ShakerForceWalking-v1", 2, "test", **SHORT)
+    assert len(opt.scores) == 2 and max(abs(s - 1.0) for s in opt.scores) < 1e-6
+    assert not any(opt.crashed)
+    lo, hi = opt.confidence_interval()
+    assert lo <= opt.mean <= hi
+
+
+def _script(name: str):
+    spec = importlib.util.spec_from_file_location(name, ROOT_DIR / "scripts" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_rl_evaluate_prints_count_ci_and_kinds_and_rejects_bad_policies(capsys, fresh_cache) -> None:
+    script = _script("rl_evaluate")
+    assert script.main(["--env", "ShakerForceRL-v1", "--policy", "zero", "--episodes", "4"]) == 0
+    out = capsys.readouterr().out
+    assert "ShakerForceRL-v1 test split, 4 references: mean score 0.000 (95 % CI" in out
+    assert "per kind: bouncing 0.000" in out
+    assert script.main(["--env", "ShakerForceRL-v1", "--policy", "ppo:no/such.zip"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "no/such.zip" in err and "Traceback" not in err
+
+
+def test_early_stop_and_best_checkpoint_read_the_validation_split_only(monkeypatch) -> None:
+    import baselines.rl as rl
+
+    scripted = iter([0.1, 0.5, 0.3, 0.2, 0.15, 0.9, 0.9])
+    probe = np.linspace(-1, 1, 150, dtype=np.float32)[None]
+    seen: list[tuple[str, float, float]] = []
+
+    def fake_evaluate(policy, env_id, n_episodes=None, split="test", **kwargs):
+        if split != "validation":
+            raise AssertionError(f"training read the {split} split")
+        s = next(scripted)
+        seen.append((split, s, float(policy(probe)[0, 0])))
+        return score.Evaluation(env_id, split, [s], [0.0], [("walking", 2000)], [False])
+
+    monkeypatch.setattr(rl, "evaluate_policy", fake_evaluate)
+    hp = rl.load_hyperparams("ppo", "ShakerForceWalking-v1")
+    hp.update(n_envs=2, n_steps=64, batch_size=64, n_epochs=2, learning_rate=1e-2, patience=3)
+    agent, norm, curve = rl.train("ppo", "ShakerForceWalking-v1", timesteps=2048, seed=0, eval_every=128,
+                                  hyperparams=hp, env_kwargs=SHORT, progress=False)
+    assert [s for s, _, _ in seen] == ["validation"] * len(seen)
+    means = curve.mean_scores
+    assert means == [0.1, 0.5, 0.3, 0.2, 0.15]  # stopped: three evaluations without a new best
+    assert curve.stopped_early and curve.steps[-1] < 2048
+    assert curve.best_step == curve.steps[1]
+    kept = rl.batched_policy(agent, norm)(probe)[0, 0]
+    assert kept == pytest.approx(seen[1][2], abs=1e-6)  # the weights of the best validation evaluation
+    assert abs(seen[-1][2] - seen[1][2]) > 1e-4  # which training had moved on from
+
+
+def test_leaderboard_is_generated_from_the_results_json(tmp_path) -> None:
+    script = _script("rl_baselines")
+    kinds = {"walking": 0.0, "bouncing": 0.0}
+    rng = np.random.default_rng(0)
+
+    def row(method, seed, scores):
+        return {"method": method, "seed": seed, "split": "test", "episodes": len(scores), "mean_score": float(np.mean(scores)),
+                "ci95": [0, 0], "per_kind": {k: float(np.mean(scores[i::2])) for i, k in enumerate(kinds)},
+                "scores": list(scores), "steps": 4096 if method == "ppo" else 0, "best_step": 2048,
+                "gradient_updates": 40, "train_wall_s": 100.0 + seed if seed is not None else 0.0}
+
+    ppo = [rng.uniform(0.3, 0.9, 40) for _ in range(3)]
+    doc = {"env_id": "ShakerForceRL-v1", "command": "python scripts/rl_baselines.py --algos zero,ppo", "curves": [],
+           "runs": [row("zero", None, np.zeros(40))] + [row("ppo", k, s) for k, s in enumerate(ppo)]}
+    path = tmp_path / "board.json"
+    path.write_text(json.dumps(doc))
+    assert script.main(["--from-json", str(path), "--out", str(tmp_path / "board")]) == 0
+    summary = json.loads((tmp_path / "board.json").read_text())["summary"]
+    per_ref = np.mean(ppo, axis=0)
+    assert summary["ppo"]["mean_score"] == pytest.approx(np.mean([s.mean() for s in ppo]))
+    lo, hi = summary["ppo"]["ci95"]
+    assert lo < per_ref.mean() < hi and hi - lo < 2 * 2.03 * per_ref.std(ddof=1) / np.sqrt(40) * 1.01
+    board = (tmp_path / "board.md").read_text()
+    ppo_row = next(line for line in board.splitlines() if line.startswith("| PPO"))
+    assert f"{summary['ppo']['mean_score']:.3f} ({lo:.3f} – {hi:.3f})" in ppo_row and "100 – 102 s" in ppo_row
+    assert "| SAC (`configs/rl/sac.yaml`) | not re-measured" in board
+    assert doc["command"] in board
+    bad = tmp_path / "bad.json"
+    bad.write_text("{")
+    assert script.main(["--from-json", str(bad), "--out", str(tmp_path / "x")]) == 2
