@@ -107,14 +107,19 @@ def _group_key(key: tuple[Any, ...], v_max_v: float, action_hold: int) -> str:
 
 
 def shipped_optima(path: Path | None = None) -> dict[str, Any]:
-    """:data:`OPTIMUM_FILE` (or ``path``) read once per process: ``{"model": str, "groups": {group key: {seed: [opt, zero]}}}``.
+    """:data:`OPTIMUM_FILE` (or ``path``) as ``{"model": str, "groups": {group key: {seed: [opt, zero]}}, "stamp": mtime}``.
 
-    A missing or unreadable file gives no entries (the optima are then solved).
+    A missing or unreadable file gives no entries (the optima are then solved); a file rewritten since
+    (``--write-optimum`` running beside a training) is read again.
     """
     file = Path(path) if path is not None else OPTIMUM_FILE
     name = str(file)
-    if name not in _SHIPPED:
-        table: dict[str, Any] = {"model": None, "groups": {}}
+    try:
+        stamp = file.stat().st_mtime_ns
+    except OSError:
+        stamp = None
+    if name not in _SHIPPED or _SHIPPED[name]["stamp"] != stamp:
+        table: dict[str, Any] = {"model": None, "groups": {}, "stamp": stamp}
         try:
             doc = json.loads(file.read_text())
         except (OSError, ValueError):
