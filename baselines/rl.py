@@ -206,13 +206,15 @@ class Checkpoint:
 def train(algo: str, env_id: str, *, timesteps: int | None = None, seed: int = 0, eval_every: int = 20_000,
           eval_episodes: int | None = None, hyperparams: dict[str, Any] | None = None,
           env_kwargs: dict[str, Any] | None = None, threads: int = 1, progress: bool = True,
-          patience: int | None = None, keep_best: bool = True) -> tuple[Any, Any, Curve]:
+          patience: int | None = None, keep_best: bool = True,
+          warm_start: tuple[Any, Any] | None = None) -> tuple[Any, Any, Curve]:
     """Train ``algo`` on ``env_id``; score on the validation split every ``eval_every`` steps (and at 0).
 
     ``eval_episodes``: the first N validation references (default: all). With ``keep_best`` the returned
     agent is the checkpoint with the best mean validation score (``curve.best_step``); ``patience`` (or
     the entry's ``patience``) stops training after that many evaluations without a new best. Nothing
-    here reads the test split.
+    here reads the test split. ``warm_start=(agent, normaliser)`` starts from that agent's policy and
+    observation statistics (e.g. :func:`baselines.bc.train_bc`'s: the same network).
 
     Returns:
         ``(agent, normaliser or None, curve)``.
@@ -230,6 +232,11 @@ def train(algo: str, env_id: str, *, timesteps: int | None = None, seed: int = 0
     venv = make_training_env(algo, env_id, hp, seed, env_kwargs)
     agent = build_agent(algo, venv, hp, seed)
     norm = venv if isinstance(venv, VecNormalize) else None
+    if warm_start is not None:
+        source, source_norm = warm_start
+        agent.policy.load_state_dict(source.policy.state_dict())
+        if norm is not None and source_norm is not None:
+            norm.obs_rms = copy.deepcopy(source_norm.obs_rms)
     curve = Curve(algo, env_id, seed)
     best = Checkpoint()
     start = time.perf_counter()

@@ -12,7 +12,8 @@ Each learning algo (ppo, sac, td3) is scored on the **validation** split every `
 kept (``baselines.rl.train``) and that agent alone is then scored once on **every test reference**
 (``--test-episodes`` to shorten it). ``bc`` is scored on the whole test split; ``zero`` (no drive, 0 by
 construction) on the whole test split; ``optimum`` replays the held optimum on the first
-``--optimum-episodes`` test references (1 by definition; it solves one QP per reference).
+``--optimum-episodes`` test references (1 by definition; it solves one QP per reference); ``ppo_bc`` is
+PPO started from the BC agent of the same seed (its BC fit counted in its training wall).
 
 ``--timesteps``/``--eval-every`` take N or one per algo (``ppo=N,sac=M``; without ``--timesteps`` each
 algo runs its file's ``n_timesteps``). Writes ``OUT.json`` (every validation curve with its walls and
@@ -40,7 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 import shaker_env  # noqa: E402,F401  (registers the ids)
 from shaker_env.io import atomic_write_png, atomic_write_text  # noqa: E402
 
-LEARNERS = ("ppo", "sac", "td3")
+LEARNERS = ("ppo", "sac", "td3", "ppo_bc")
 METHODS = ("zero", "optimum", "bc", *LEARNERS)
 #: the leaderboard's rows, in order (a method absent from the JSON is listed as not re-measured)
 BOARD = ("zero", "optimum", "bc", "ppo", "sac")
@@ -147,9 +148,19 @@ def run(args: argparse.Namespace, algos: list[str], seeds: list[int], timesteps:
                             eval_wall_s=time.perf_counter() - t1, n_pairs=stats["n_pairs"],
                             final_mse=stats["final_mse"], train_references=stats["references"])
             else:
-                agent, norm, curve = train(algo, args.env, timesteps=timesteps.get(algo), seed=seed,
-                                           eval_every=eval_every.get(algo) or 20_480,
-                                           eval_episodes=args.eval_episodes, threads=args.threads)
+                warm = None
+                if algo == "ppo_bc":  # PPO from the BC agent (the same network and normaliser)
+                    t0 = time.perf_counter()
+                    bc_agent, bc_norm, _ = train_bc(args.env, n_references=args.bc_references,
+                                                    epochs=args.bc_epochs, seed=seed, threads=args.threads)
+                    warm = (bc_agent, bc_norm)
+                    bc_wall_s = time.perf_counter() - t0
+                agent, norm, curve = train("ppo" if algo == "ppo_bc" else algo, args.env, timesteps=timesteps.get(algo),
+                                           seed=seed, eval_every=eval_every.get(algo) or 20_480,
+                                           eval_episodes=args.eval_episodes, threads=args.threads, warm_start=warm)
+                curve.algo = algo
+                if warm is not None:
+                    curve.wall_s = [w + bc_wall_s for w in curve.wall_s]  # BC's fit is part of this method's training
                 d = curve.as_dict()
                 curves.append(d)
                 print(f"{algo} seed {seed}: best validation {max(d['mean_score']):.3f} at {d['best_step']} of "
@@ -239,7 +250,8 @@ def write_outputs(doc: dict, out: Path) -> None:
 
 
 NAMES = {"zero": "zero drive", "optimum": "optimum (QP, held drives)", "bc": "BC (PPO network on the optimum's actions)",
-         "ppo": "PPO (`configs/rl/ppo.yaml`)", "sac": "SAC (`configs/rl/sac.yaml`)", "td3": "TD3"}
+         "ppo": "PPO (`configs/rl/ppo.yaml`)", "sac": "SAC (`configs/rl/sac.yaml`)", "td3": "TD3",
+         "ppo_bc": "PPO from BC (`configs/rl/ppo.yaml`, started from the BC agent)"}
 
 
 def leaderboard(doc: dict, source: str = "results/rl_leaderboard.json") -> str:
@@ -305,8 +317,8 @@ def plot(doc: dict, path: Path) -> None:
             ax.scatter([r.get("best_step", r.get("steps", 0)) for r in tests], [r["mean_score"] for r in tests],
                        marker="*", s=80, color=line.get_color(), edgecolor="k", zorder=5,
                        label=f"{algo.upper()} kept checkpoint, whole test split")
-    for r in [r for r in doc.get("runs", []) if r["method"] == "bc"][:1]:
-        bc = np.array([x["mean_score"] for x in doc["runs"] if x["method"] == "bc"])
+    bc = np.array([x["mean_score"] for x in doc.get("runs", []) if x["method"] == "bc"])
+    if bc.size:
         ax.axhline(bc.mean(), color="k", ls="--", label=f"BC, whole test split (mean {bc.mean():.2f})")
     ax.axhline(0.6, color="grey", lw=0.8, ls="-.", label="0.6: the target")
     ax.axhline(0.0, color="grey", lw=0.8)

@@ -3,7 +3,7 @@
 Sources: ``benchmark.json`` (``scripts/benchmark.py``), ``docs/readme_numbers.json``
 (``scripts/readme_numbers.py``: TWR on exp13, the measured paper-exact iteration) and
 ``docs/network_value.json`` (``scripts/network_value.py``: the trainer against its refinement alone) and
-``results/rl_baselines.json`` (``scripts/rl_baselines.py``: the RL section's 3-seed table).
+``results/rl_leaderboard.json`` (``scripts/rl_baselines.py``: the RL section's leaderboard).
 """
 
 from __future__ import annotations
@@ -99,19 +99,19 @@ def test_paper_yaml_runs_quoted_in_the_faithful_loop_section_match_their_records
     assert before and _agrees(before.group(1), doc["paper_exact_iteration"]["rmse_n"])
 
 
-@pytest.mark.parametrize("prefix,algo", [("| PPO (`configs/rl/ppo.yaml`", "ppo"), ("| SAC (`configs/rl/sac.yaml`", "sac"),
-                                         ("| BC on ", "bc")])
-def test_rl_baselines_table_matches_its_results_file(prefix: str, algo: str) -> None:
-    """The RL section's 3-seed table is ``results/rl_baselines.json``'s summary (scripts/rl_baselines.py)."""
-    summary = _json("results/rl_baselines.json")["summary"][algo]
-    cells = _row(prefix)
-    if algo != "bc":
-        steps = set(summary["steps"])
-        assert len(steps) == 1 and _agrees(_quoted(cells[1]), steps.pop() / 1000), (cells[1], summary["steps"])
-    quoted = NUMBER.findall(cells[2].replace("−", "-"))
-    assert len(quoted) >= 3, f"README {prefix!r}: expected 'mean (min – max)', got {cells[2]!r}"
-    for q, key in zip(quoted, ("mean_score", "min_score", "max_score")):
-        assert _agrees(q, summary[key]), f"README {prefix!r} {key}: {q} but results/rl_baselines.json has {summary[key]}"
-    walls = NUMBER.findall(cells[3])
-    assert _agrees(walls[0], min(summary["train_wall_s"])) and _agrees(walls[1], max(summary["train_wall_s"])), \
-        (cells[3], summary["train_wall_s"])
+def test_rl_leaderboard_is_its_results_file_and_the_readme_quotes_it() -> None:
+    """``results/rl_leaderboard.md`` is generated from ``results/rl_leaderboard.json`` (scripts/rl_baselines.py),
+    and the README's RL table rows are its rows."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("rl_baselines_script", ROOT / "scripts" / "rl_baselines.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    doc = _json("results/rl_leaderboard.json")
+    board = (ROOT / "results" / "rl_leaderboard.md").read_text()
+    assert board == script.leaderboard(doc, "results/rl_leaderboard.json"), \
+        "results/rl_leaderboard.md: regenerate it with scripts/rl_baselines.py --from-json"
+    rows = [line for line in board.splitlines() if line.startswith("| ") and not line.startswith("| method")]
+    for prefix in ("| zero drive", "| BC (", "| PPO (`configs/rl/ppo.yaml`)"):
+        row = next(line for line in rows if line.startswith(prefix))
+        assert _row(prefix) == [c.strip() for c in row.strip().strip("|").split("|")], prefix

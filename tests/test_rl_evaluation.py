@@ -72,7 +72,7 @@ def test_the_shipped_optima_cover_both_splits_and_equal_a_fresh_solve(fresh_cach
         assert len(pairs) == 400
         eps = {pair: task.episode(np.random.default_rng(0), sampler.make(*pair, task.model.fs_hz, task.spec.m))
                for pair in pairs[:8]}
-        for (kind, seed), ep in eps.items():
+        for (_, seed), ep in eps.items():
             key = score.episode_key(ep)
             entry = table["groups"][score._group_key(key, task.v_clip_v, task.action_hold)][seed]
             assert entry[1] == pytest.approx(np.sqrt(np.mean(ep.reference_n ** 2)), rel=1e-12)
@@ -220,3 +220,17 @@ def test_leaderboard_is_generated_from_the_results_json(tmp_path) -> None:
     bad = tmp_path / "bad.json"
     bad.write_text("{")
     assert script.main(["--from-json", str(bad), "--out", str(tmp_path / "x")]) == 2
+
+
+def test_a_warm_started_ppo_starts_where_its_bc_agent_is() -> None:
+    from baselines.bc import train_bc
+    from baselines.rl import evaluate_agent, load_hyperparams, train
+
+    env_id = "ShakerForceWalking-v1"
+    hp = load_hyperparams("ppo", env_id)
+    hp.update(n_envs=2, n_steps=64, batch_size=64, n_epochs=2)
+    bc, bc_norm, _ = train_bc(env_id, n_references=1, epochs=20, env_kwargs=SHORT, hyperparams=hp)
+    bc_score = evaluate_agent(bc, env_id, 2, bc_norm, split="validation", **SHORT).mean
+    _, _, curve = train("ppo", env_id, timesteps=128, eval_every=128, eval_episodes=2, hyperparams=hp,
+                        env_kwargs=SHORT, progress=False, warm_start=(bc, bc_norm))
+    assert curve.steps[0] == 0 and curve.mean_scores[0] == pytest.approx(bc_score, abs=1e-9)
