@@ -66,20 +66,27 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", default="results/rl_leaderboard")
     parser.add_argument("--save-agents", help="directory for the trained agents (zip + VecNormalize pickle)")
-    parser.add_argument("--from-json", help="only rewrite OUT.csv, OUT.png and OUT.md from this results JSON")
+    parser.add_argument("--from-json", help="only rewrite OUT.json/.csv/.png/.md from this results JSON "
+                                            "(or several, comma-separated: pooled)")
     args = parser.parse_args(argv)
     if args.from_json:
-        try:
-            doc = json.loads(Path(args.from_json).read_text())
-        except (OSError, ValueError) as exc:
-            print(f"rl_baselines: --from-json {args.from_json}: cannot read the results JSON: {exc}", file=sys.stderr)
-            return 2
-        if not isinstance(doc, dict) or "curves" not in doc or "env_id" not in doc:
-            print(f"rl_baselines: --from-json {args.from_json}: expected a results JSON with env_id and curves",
+        docs = []
+        for name in [n.strip() for n in args.from_json.split(",") if n.strip()]:
+            try:
+                doc = json.loads(Path(name).read_text())
+            except (OSError, ValueError) as exc:
+                print(f"rl_baselines: --from-json {name}: cannot read the results JSON: {exc}", file=sys.stderr)
+                return 2
+            if not isinstance(doc, dict) or "curves" not in doc or "env_id" not in doc:
+                print(f"rl_baselines: --from-json {name}: expected a results JSON with env_id and curves",
+                      file=sys.stderr)
+                return 2
+            docs.append(doc)
+        if len({d["env_id"] for d in docs}) != 1:
+            print(f"rl_baselines: --from-json: the files are for different ids {sorted({d['env_id'] for d in docs})}",
                   file=sys.stderr)
             return 2
-        doc["summary"] = summarise(doc)
-        write_outputs(doc, Path(args.out))
+        write_outputs(merge(docs), Path(args.out))
         return 0
 
     algos = [a.strip() for a in args.algos.split(",") if a.strip()]
@@ -96,6 +103,25 @@ def main(argv: list[str] | None = None) -> int:
     doc = run(args, algos, seeds, timesteps, eval_every, command)
     write_outputs(doc, Path(args.out))
     return 0
+
+
+def merge(docs: list[dict]) -> dict:
+    """One results document from several (``--from-json a.json,b.json``): curves and runs pooled, commands kept.
+
+    A document already merged keeps its own parts (its ``commands``), so merging again is idempotent
+    for the same inputs only if they are not repeated.
+    """
+    if len(docs) == 1:
+        doc = dict(docs[0])
+    else:
+        doc = {"env_id": docs[0]["env_id"], "curves": [c for d in docs for c in d["curves"]],
+               "runs": [r for d in docs for r in d.get("runs", [])],
+               "test_episodes": docs[0].get("test_episodes"), "eval_episodes": docs[0].get("eval_episodes"),
+               "wall_s": sum(d.get("wall_s", 0.0) for d in docs),
+               "commands": [c for d in docs for c in d.get("commands", [d.get("command", "")])]}
+        doc["command"] = "\n".join(doc["commands"])
+    doc["summary"] = summarise(doc)
+    return doc
 
 
 def run(args: argparse.Namespace, algos: list[str], seeds: list[int], timesteps: dict[str, int],
@@ -285,7 +311,8 @@ def leaderboard(doc: dict, source: str = "results/rl_leaderboard.json") -> str:
         cells = [NAMES.get(method, method), steps, walls, seeds, score, rng,
                  *(_f(e["per_kind"][k]) if k in e["per_kind"] else "" for k in kinds)]
         lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", "Command:", "", "```bash", doc.get("command", ""), "```", ""]
+    lines += ["", "Commands:" if "\n" in doc.get("command", "") else "Command:", "", "```bash",
+              doc.get("command", ""), "```", ""]
     return "\n".join(lines)
 
 
