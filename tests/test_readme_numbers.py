@@ -109,7 +109,7 @@ def test_rl_leaderboard_is_its_results_file_and_the_readme_quotes_it() -> None:
     spec.loader.exec_module(script)
     doc = _json("results/rl_leaderboard.json")
     board = (ROOT / "results" / "rl_leaderboard.md").read_text()
-    assert board == script.leaderboard(doc, "results/rl_leaderboard.json"), \
+    assert board == script.leaderboard(doc), \
         "results/rl_leaderboard.md: regenerate it with scripts/rl_baselines.py --from-json"
     rows = [line for line in board.splitlines() if line.startswith("| ") and not line.startswith("| method")]
     for prefix in ("| zero drive", "| BC (", "| PPO (`configs/rl/ppo.yaml`)"):
