@@ -63,6 +63,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--optimum-episodes", type=int, default=8, help="test references the optimum is replayed on")
     parser.add_argument("--bc-references", type=int, default=40)
     parser.add_argument("--bc-epochs", type=int, default=200)
+    parser.add_argument("--hyperparams", help="another hyper-parameter file per learner: ppo=configs/rl/x.yaml[,sac=...]")
+    parser.add_argument("--tag", help="the method's name in the results (default: the algo), e.g. for another --hyperparams")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--out", default="results/rl_leaderboard")
     parser.add_argument("--save-agents", help="directory for the trained agents (zip + VecNormalize pickle)")
@@ -97,8 +99,11 @@ def main(argv: list[str] | None = None) -> int:
         seeds = [int(s) for s in args.seeds.split(",")]
         timesteps = per_algo(args.timesteps, "--timesteps", algos)
         eval_every = per_algo(args.eval_every, "--eval-every", algos)
+        args.hp_files = hyperparam_files(args.hyperparams, algos)
     except ValueError as exc:
         parser.error(str(exc))
+    if args.tag and len([a for a in algos if a in LEARNERS]) != 1:
+        parser.error("--tag: names one learner's runs; give exactly one of " + ", ".join(LEARNERS))
     command = "python scripts/rl_baselines.py " + " ".join(argv if argv is not None else sys.argv[1:])
     doc = run(args, algos, seeds, timesteps, eval_every, command)
     write_outputs(doc, Path(args.out))
@@ -130,7 +135,7 @@ def run(args: argparse.Namespace, algos: list[str], seeds: list[int], timesteps:
         eval_every: dict[str, int], command: str) -> dict:
     """Train and score every requested method; the results document (written after every run)."""
     from baselines.bc import train_bc
-    from baselines.rl import evaluate_agent, train
+    from baselines.rl import evaluate_agent, load_hyperparams, train
     from shaker_env.score import evaluate_optimum, evaluate_policy
 
     curves: list[dict] = []
@@ -183,10 +188,14 @@ def run(args: argparse.Namespace, algos: list[str], seeds: list[int], timesteps:
                                                     epochs=args.bc_epochs, seed=seed, threads=args.threads)
                     warm = (bc_agent, bc_norm)
                     bc_wall_s = time.perf_counter() - t0
-                agent, norm, curve = train("ppo" if algo == "ppo_bc" else algo, args.env, timesteps=timesteps.get(algo),
+                base = "ppo" if algo == "ppo_bc" else algo
+                hp_file = getattr(args, "hp_files", {}).get(algo)
+                hp = load_hyperparams(base, args.env, hp_file) if hp_file else None
+                agent, norm, curve = train(base, args.env, timesteps=timesteps.get(algo), hyperparams=hp,
                                            seed=seed, eval_every=eval_every.get(algo) or 20_480,
                                            eval_episodes=args.eval_episodes, threads=args.threads, warm_start=warm)
-                curve.algo = algo
+                method = getattr(args, "tag", None) or algo
+                curve.algo = method
                 if warm is not None:
                     curve.wall_s = [w + bc_wall_s for w in curve.wall_s]  # BC's fit is part of this method's training
                 d = curve.as_dict()
@@ -196,7 +205,8 @@ def run(args: argparse.Namespace, algos: list[str], seeds: list[int], timesteps:
                       "validating)", flush=True)
                 t1 = time.perf_counter()
                 result = evaluate_agent(agent, args.env, args.test_episodes, norm)
-                test_record(algo, seed, result, steps=d["steps"][-1], best_step=d["best_step"],
+                test_record(method, seed, result, steps=d["steps"][-1], best_step=d["best_step"],
+                            config=hp_file or f"configs/rl/{base}.yaml",
                             train_wall_s=d["train_wall_s"], eval_wall_s=time.perf_counter() - t1,
                             gradient_updates=d["gradient_updates_total"],
                             best_validation=max(d["mean_score"]))
@@ -208,6 +218,25 @@ def run(args: argparse.Namespace, algos: list[str], seeds: list[int], timesteps:
                     norm.save(str(out_dir / f"{algo}_{args.env}_seed{seed}_vecnormalize.pkl"))
             write_outputs(document(), Path(args.out))  # after every run: a cut-short run keeps what it did
     return document()
+
+
+def hyperparam_files(value: str | None, algos: list[str]) -> dict[str, str]:
+    """``"ppo=PATH[,sac=PATH]"`` as ``{algo: PATH}`` (each file must exist).
+
+    Raises:
+        ValueError: naming ``--hyperparams``, for a malformed entry, an algo not run or a missing file.
+    """
+    out: dict[str, str] = {}
+    for item in (value or "").split(","):
+        if not item.strip():
+            continue
+        name, sep, path = item.strip().partition("=")
+        if not sep or name not in algos or name not in LEARNERS:
+            raise ValueError(f"--hyperparams: expected algo=PATH with algo a learner among {algos}, got {item.strip()!r}")
+        if not Path(path).is_file():
+            raise ValueError(f"--hyperparams: {path}: no such file")
+        out[name] = path
+    return out
 
 
 def per_algo(value: str | None, flag: str, algos: list[str]) -> dict[str, int]:
@@ -246,7 +275,8 @@ def summarise(doc: dict) -> dict[str, dict]:
     from scipy import stats
 
     out: dict[str, dict] = {}
-    for method in [m for m in METHODS if any(r["method"] == m for r in doc.get("runs", []))]:
+    found = list(dict.fromkeys(r["method"] for r in doc.get("runs", [])))
+    for method in [m for m in METHODS if m in found] + [m for m in found if m not in METHODS]:
         rows = [r for r in doc["runs"] if r["method"] == method]
         n = min(len(r["scores"]) for r in rows)
         per_ref = np.mean([r["scores"][:n] for r in rows], axis=0)
@@ -259,7 +289,7 @@ def summarise(doc: dict) -> dict[str, dict]:
                  "min_score": float(np.min(finals)), "max_score": float(np.max(finals)),
                  "per_kind": {k: float(np.mean([r["per_kind"][k] for r in rows])) for k in kinds},
                  "steps": [r.get("steps", 0) for r in rows], "train_wall_s": [r.get("train_wall_s", 0.0) for r in rows]}
-        for key in ("best_step", "gradient_updates", "best_validation", "n_pairs"):
+        for key in ("best_step", "gradient_updates", "best_validation", "n_pairs", "config"):
             if all(key in r for r in rows):
                 entry[key] = [r[key] for r in rows]
         out[method] = entry
@@ -303,7 +333,7 @@ def leaderboard(doc: dict) -> str:
             continue
         e = summary[method]
         steps = "–"
-        if method in LEARNERS:
+        if "best_step" in e:
             steps = ", ".join(f"{b / 1000:.0f} k / {s / 1000:.0f} k" for b, s in zip(e.get("best_step", e["steps"]), e["steps"]))
             if "gradient_updates" in e:
                 steps += f" ({', '.join(str(g) for g in e['gradient_updates'])} gradient updates)"
@@ -312,7 +342,8 @@ def leaderboard(doc: dict) -> str:
         n = f" on {e['episodes']} refs" if method == "optimum" or (doc.get("test_episodes") and method != "zero") else ""
         score = f"{_f(e['mean_score'])} ({_f(e['ci95'][0])} – {_f(e['ci95'][1])}){n}"
         rng = "–" if len(e["final_scores"]) < 2 else f"{_f(e['min_score'])} – {_f(e['max_score'])}"
-        cells = [NAMES.get(method, method), steps, walls, seeds, score, rng,
+        label = NAMES.get(method) or f"{method} (`{e['config'][0]}`)" if "config" in e else NAMES.get(method, method)
+        cells = [label, steps, walls, seeds, score, rng,
                  *(_f(e["per_kind"][k]) if k in e["per_kind"] else "" for k in kinds)]
         lines.append("| " + " | ".join(cells) + " |")
     lines += ["", "Commands:" if "\n" in doc.get("command", "") else "Command:", "", "```bash",
