@@ -234,3 +234,20 @@ def test_a_warm_started_ppo_starts_where_its_bc_agent_is() -> None:
     _, _, curve = train("ppo", env_id, timesteps=128, eval_every=128, eval_episodes=2, hyperparams=hp,
                         env_kwargs=SHORT, progress=False, warm_start=(bc, bc_norm))
     assert curve.steps[0] == 0 and curve.mean_scores[0] == pytest.approx(bc_score, abs=1e-9)
+
+
+def test_zoo_schedules_and_hyperparameter_files_are_parsed_or_rejected() -> None:
+    from baselines.rl import HyperparamError, schedule
+
+    lr = schedule("lin_3.0e-4", "learning_rate")
+    assert lr(1.0) == pytest.approx(3e-4) and lr(0.25) == pytest.approx(7.5e-5) and lr(0.0) == 0.0
+    assert schedule(1e-3, "learning_rate") == 1e-3
+    for bad in ("lin_", "lin_-1", "fast", 0, True):
+        with pytest.raises(HyperparamError, match="learning_rate"):
+            schedule(bad, "learning_rate")
+    script = _script("rl_baselines")
+    lowlr = str(ROOT_DIR / "configs" / "rl" / "ppo_lowlr.yaml")
+    assert script.hyperparam_files(f"ppo={lowlr}", ["ppo"]) == {"ppo": lowlr}
+    for bad in ("ppo=no/such.yaml", f"bc={lowlr}", lowlr):
+        with pytest.raises(ValueError, match="--hyperparams"):
+            script.hyperparam_files(bad, ["ppo", "bc"])
