@@ -112,6 +112,6 @@ def test_rl_leaderboard_is_its_results_file_and_the_readme_quotes_it() -> None:
     assert board == script.leaderboard(doc), \
         "results/rl_leaderboard.md: regenerate it with scripts/rl_baselines.py --from-json"
     rows = [line for line in board.splitlines() if line.startswith("| ") and not line.startswith("| method")]
-    for prefix in ("| zero drive", "| BC (", "| PPO (`configs/rl/ppo.yaml`)"):
+    for prefix in ("| zero drive", "| BC (", "| PPO (`configs/rl/ppo.yaml`)", "| ppo_lowstd ("):
         row = next(line for line in rows if line.startswith(prefix))
         assert _row(prefix) == [c.strip() for c in row.strip().strip("|").split("|")], prefix
