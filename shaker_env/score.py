@@ -96,9 +96,17 @@ def _model_id(model: ShakerModel) -> str:
     return hashlib.sha1(model.ad.tobytes() + model.bd.tobytes()).hexdigest()
 
 
+#: the parameters that identify the model of a shipped optimum
+SHIPPED_MODEL_FIELDS: tuple[str, ...] = ("k_a_n_per_v", "omega_a_rad_s", "xi_a", "epsilon_rad_s", "moving_mass_kg",
+                                         "stroke_m", "v_limit_v", "latency_s")
+
+
 def _shipped_model(model: ShakerModel) -> str:
-    """The model fields an entry of :data:`OPTIMUM_FILE` was solved for (its ``model`` field)."""
-    return f"{model.params!r} fs_hz={float(model.fs_hz)!r}"
+    """The model fields an entry of :data:`OPTIMUM_FILE` was solved for (its ``model`` field): the fields the
+    optimum depends on (``amplifier_max_v`` bounds settings, not the dynamics or ``v_limit_v``)."""
+    p = model.params
+    fields = ", ".join(f"{f}={getattr(p, f)!r}" for f in SHIPPED_MODEL_FIELDS)
+    return f"ShakerParams({fields}) fs_hz={float(model.fs_hz)!r}"
 
 
 def _group_key(key: tuple[Any, ...], v_max_v: float, action_hold: int) -> str:
