@@ -12,7 +12,6 @@ A checkpoint is three files in ``<run_dir>/checkpoint/``:
 
 from __future__ import annotations
 
-import hashlib
 import io
 import json
 import math
@@ -25,6 +24,7 @@ import torch
 
 from ilc_trainer.state import RefineState, TrainerState
 from shaker_env.io import atomic_savez, atomic_write_bytes, atomic_write_json
+from shaker_env.io import samples_sha256 as reference_hash  # noqa: F401 (a resumed run's reference check)
 
 if TYPE_CHECKING:
     from ilc_trainer.config import Config
@@ -43,11 +43,6 @@ class CheckpointError(ValueError):
 def checkpoint_dir(run_dir: Path) -> Path:
     """Folder holding the checkpoint of ``run_dir``."""
     return Path(run_dir) / "checkpoint"
-
-
-def reference_hash(force_n: np.ndarray) -> str:
-    """SHA-256 of a prepared reference's samples (float64): a resumed run must train on the same force."""
-    return hashlib.sha256(np.ascontiguousarray(force_n, dtype=np.float64).tobytes()).hexdigest()
 
 
 def remove_stale_temporaries(run_dir: Path) -> list[Path]:

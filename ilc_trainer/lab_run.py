@@ -12,10 +12,9 @@ from typing import Any
 import numpy as np
 
 from ilc_trainer import lab_checks as checks
-from ilc_trainer.checkpoint import reference_hash
 from ilc_trainer.config import Config, LabConfig, load_config
 from ilc_trainer.lab_checks import LabError
-from shaker_env.io import read_csv
+from shaker_env.io import read_csv, samples_sha256
 from shaker_env.limits import runout_samples, voltage_limit_v
 from shaker_env.model import ShakerModel
 
@@ -90,7 +89,7 @@ class LabRun:
 
     def reference_sha256(self) -> str:
         """The content hash of the reference as the loop scores it (the trainer's checkpoint hash)."""
-        return reference_hash(self.reference_n)
+        return samples_sha256(self.reference_n)
 
 
 def open_run(run_dir: str | Path, overrides: list[str] | tuple[str, ...] = (), verb: str = "lab") -> LabRun:

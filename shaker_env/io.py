@@ -6,6 +6,7 @@ nothing. :func:`load_yaml`: YAML the user wrote, read safely (YAML 1.2 numbers, 
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import math
@@ -18,6 +19,12 @@ from typing import Any
 
 import numpy as np
 import yaml
+
+
+def samples_sha256(values: np.ndarray) -> str:
+    """SHA-256 of an array's samples as float64: the same samples on the same machine (a resumed run, a lab
+    folder) give the same hash; another CPU's last bits may not, so compare within a tolerance across machines."""
+    return hashlib.sha256(np.ascontiguousarray(values, dtype=np.float64).tobytes()).hexdigest()
 
 
 def atomic_write_bytes(path: str | Path, data: bytes) -> None:

@@ -35,7 +35,7 @@ def _commands(run_dir: Path, out: Path) -> dict[str, list[str]]:
         "lab --help": ["-m", "ilc_trainer", "lab", "--help"],
         "export --help": ["-m", "ilc_trainer", "export", "--help"],
         "lab status": ["-m", "ilc_trainer", "lab", "status", str(run_dir)],
-        "export": ["-m", "ilc_trainer", "export", str(run_dir), "--out", str(out)],
+        "export": ["-m", "ilc_trainer", "export", str(run_dir), "--out", str(out), "--overwrite"],
         "baselines.optimal --help": ["-m", "baselines.optimal", "--help"],
     }
 
