@@ -26,6 +26,8 @@ ilc:
   max_iterations: 100           # a hard cap (the paper has none)
   min_improvement: 0.0          # any lower RMSE is an improvement
   refine_steps: 0               # no model-based refinement
+  assessment: clipped           # assess, select and append the drives as generated, clipped to +-v_max (only the
+                                # drive handed out is made safe: braked and scaled to the stroke)
   threads: 2
   train:                        # Table 2
     train_ratio: 0.70

@@ -20,6 +20,10 @@ reference's zero padding, that leaves the state zero after the last sample, so s
 file there gives no kick) and, if its simulated displacement (during the drive or its run-out at
 0 V) would leave +-stroke, scaled down until it does not. Every drive the trainer assesses therefore
 satisfies the constrained optimum's constraints (:mod:`baselines.optimal`), which stays a bound.
+With ``ilc.assessment: clipped`` (``configs/paper.yaml``) the loop assesses, selects and appends each
+drive as the paper does, as generated and clipped to +-v_max, without the brake or the scaling; the
+best drive is made safe only when it is handed out (``metrics.json``: ``assessed_rmse_n`` beside
+``handed_out_rmse_n``; each iteration's ``safe_rmse_n`` in the history).
 
 The refinement is a gradient (steepest-descent) ILC update ``u <- P(u - gamma (G^T e + rho D^T s))``
 with Nesterov momentum carried across iterations: ``e`` is the force error of the trial (the plant's
@@ -49,7 +53,8 @@ from scipy import signal, special
 
 from ilc_trainer.buffer import VoltageBuffer, initial_voltages
 from ilc_trainer.config import Config, ConfigError
-from ilc_trainer.network import DeviceError, InverseMLP, net_device, nguyen_widrow_, resolve_device, train_rprop
+from ilc_trainer.network import (DeviceError, InverseMLP, net_device, nguyen_widrow_, reinitialise_, resolve_device,
+                                 train_rprop)
 from ilc_trainer.outputs import RunResult
 from ilc_trainer.state import RefineState, TrainerState
 from shaker_env.limits import SafeDrive, make_safe, runout_samples
@@ -76,7 +81,7 @@ class Rollout:
 
 
 def rollout(net: InverseMLP, spec: ObservationSpec, model: ShakerModel, reference_n: np.ndarray,
-            offsets_n: np.ndarray, chunk: int = 4096, progress: Any = None) -> Rollout:
+            offsets_n: np.ndarray, chunk: int = 4096, progress: Any = None, past_voltage: bool = True) -> Rollout:
     """Fig. 9 for ``p`` offsets at once: the network as the policy over the whole padded reference.
 
     At each instant ``i`` the observation is exactly ``spec.build(reference_n + offset, V, F, [i])``
@@ -85,6 +90,7 @@ def rollout(net: InverseMLP, spec: ObservationSpec, model: ShakerModel, referenc
     computed for all instants up front; the loop only adds the past-drive and past-force parts.
 
     ``progress``: an optional tqdm bar, advanced by the samples done every ``chunk`` samples.
+    ``past_voltage`` false: the past-voltage inputs read as zeros (``ilc.past_voltage``, a diagnostic).
     """
     offsets = np.atleast_1d(np.asarray(offsets_n, dtype=float))
     refs = np.asarray(reference_n, dtype=float)[None, :] + offsets[:, None]
@@ -93,6 +99,8 @@ def rollout(net: InverseMLP, spec: ObservationSpec, model: ShakerModel, referenc
     w1, b1, w2, b2 = net.numpy_weights()
     w_ref = w1[:, :w].T / np.float32(spec.force_scale_n)
     w_v = np.ascontiguousarray(w1[:, w:2 * w].T / np.float32(spec.v_max))
+    if not past_voltage:
+        w_v[:] = 0.0  # a zero input adds nothing (mapminmax's shift of a zero input is folded into b1)
     w_f = np.ascontiguousarray(w1[:, 2 * w:].T / np.float32(spec.force_scale_n))
 
     # Future-reference contribution for every instant: (p, n, hidden).
@@ -265,6 +273,17 @@ def observation_spec(config: Config) -> ObservationSpec:
     return ObservationSpec(m=ilc.m, decimation=ilc.decimation, v_max=effective_v_max(config))
 
 
+def reinit_seed(seed: int, iteration: int) -> int:
+    """The torch seed of iteration ``iteration``'s fresh network (``ilc.train.warm_start: false``)."""
+    return int(np.random.SeedSequence([int(seed), int(iteration)]).generate_state(1, dtype=np.uint32)[0])
+
+
+def zero_past_voltage(x: np.ndarray, spec: ObservationSpec) -> np.ndarray:
+    """``x`` (rows of observations) with the past-voltage inputs set to zero, in place (``ilc.past_voltage``)."""
+    x[:, spec.window:2 * spec.window] = 0.0
+    return x
+
+
 def initial_state(config: Config) -> TrainerState:
     """Seeded network, initial buffer (Fig. 7) and empty bookkeeping."""
     ilc = config.ilc
@@ -366,6 +385,10 @@ def run(
 
             # 1. Train the network on pairs simulated from the buffer (Fig. 8).
             x, y = state.buffer.training_pairs(model, spec, progress=progress)
+            if not ilc.past_voltage:
+                zero_past_voltage(x, spec)
+            if not ilc.train.warm_start and it > 1:  # iteration 1 trains the initial network anyway
+                reinitialise_(state.net, ilc.train.init, reinit_seed(config.seed, it))
             epoch_bar = None
             if progress:
                 from tqdm.auto import tqdm
@@ -386,15 +409,20 @@ def run(
 
                 roll_bar = progress_bar(ref.size, f"rollout (it {it}, {offsets.size} offsets)", unit="sample")
             try:
-                roll = rollout(state.net, spec, model, ref, offsets, progress=roll_bar)
+                roll = rollout(state.net, spec, model, ref, offsets, progress=roll_bar, past_voltage=ilc.past_voltage)
             finally:
                 if roll_bar is not None:
                     roll_bar.close()
+            if ilc.assessment == "clipped":
+                # The paper: each drive as generated, clipped to +-v_max and played on the plant, is what
+                # is assessed, selected and appended; only the drive handed out is made safe.
+                played = assess_clipped(model, roll.drive_v, v_max)
+            else:
+                played = [safe(roll.drive_v[k]) for k in range(offsets.size)]
             candidates = []
-            for k in range(offsets.size):
-                safe_k = safe(roll.drive_v[k])
-                off_k = best_offset_n(ref, safe_k.sim.force_n) if least_squares else float(offsets[k])
-                candidates.append((rmse(ref + off_k, safe_k.sim.force_n), k, off_k, safe_k))
+            for k, play_k in enumerate(played):
+                off_k = best_offset_n(ref, play_k.sim.force_n) if least_squares else float(offsets[k])
+                candidates.append((rmse(ref + off_k, play_k.sim.force_n), k, off_k, play_k))
             ann_rmse, _, ann_offset, ann_safe = min(candidates, key=lambda c: c[0])
 
             # 3. Beyond the paper: gradient-ILC trials, continuing from where the last ones left off
@@ -427,6 +455,8 @@ def run(
 
             # 5. Assess the iteration by RMSE and keep the best drive (Fig. 11).
             it_rmse = float(metrics["rmse_n"])
+            handed = safe(drive) if ilc.assessment == "clipped" else chosen  # what this drive would ship as
+            safe_rmse = rmse(ref + offset, handed.sim.force_n)
             improved = it_rmse < state.best_rmse_n * (1.0 - ilc.min_improvement)
             if it_rmse < state.best_rmse_n:
                 state.best_rmse_n, state.best_drive_v = it_rmse, drive.copy()
@@ -443,9 +473,11 @@ def run(
                 "ann_rmse_n": float(ann_rmse),
                 "ann_offset_n": float(ann_offset),
                 "source": source,
-                "safety_scale": float(chosen.scale),
+                "assessment": ilc.assessment,
+                "safe_rmse_n": float(safe_rmse),
+                "safety_scale": float(handed.scale),
                 "peak_displacement_m": chosen.peak_displacement_m,
-                "runout_peak_force_n": chosen.runout.peak_force_n,
+                "runout_peak_force_n": handed.runout.peak_force_n,
                 "epochs": int(report.epochs),
                 "train_stop": report.stop_reason,
                 "train_wall_s": report.wall_s,
@@ -476,6 +508,33 @@ def run(
             bar.close()
 
     return build_result(config, state, model, reference, spec)
+
+
+@dataclass
+class Played:
+    """A drive as generated, clipped to +-v_max, and the plant's response (``ilc.assessment: clipped``).
+
+    The part of :class:`shaker_env.limits.SafeDrive` the loop's assessment reads, without any correction.
+    """
+
+    drive_v: np.ndarray
+    sim: SimResult
+
+    @property
+    def peak_displacement_m(self) -> float:
+        """Peak ``|x|`` during the drive, m (no run-out: the paper plays the drive only)."""
+        return float(np.max(np.abs(self.sim.displacement_m)))
+
+
+def assess_clipped(model: ShakerModel, drives_v: np.ndarray, v_max: float) -> list[Played]:
+    """The paper's assessment of ``p`` rollout drives ``(p, n)``: each clipped to +-``v_max`` (no brake,
+    no scaling) and simulated on ``model``, the plant the network drove."""
+    clipped = np.clip(np.atleast_2d(np.asarray(drives_v, dtype=float)), -v_max, v_max)
+    sims = model.simulate(clipped)
+    return [Played(clipped[k], SimResult(sims.force_n[k], sims.displacement_m[k], sims.velocity_m_s[k],
+                                         sims.voltage_v[k], bool(np.atleast_1d(sims.stroke_violated)[k]),
+                                         int(np.atleast_1d(sims.first_violation)[k]), sims.final_state[k]))
+            for k in range(clipped.shape[0])]
 
 
 def relog(logger: Any, state: TrainerState, model: ShakerModel, reference_n: np.ndarray, fs_hz: float) -> None:
@@ -511,6 +570,10 @@ def build_result(config: Config, state: TrainerState, model: ShakerModel, refere
         "n_inputs": spec.size,
         "hidden": config.ilc.hidden,
         "final_safety_scale": safe.scale,
+        # Side by side: the best iteration's RMSE as assessed (ilc.assessment) and that of the drive handed out.
+        "assessment": config.ilc.assessment,
+        "assessed_rmse_n": float(state.best_rmse_n),
+        "handed_out_rmse_n": float(rmse(np.asarray(reference.force_n) + state.best_offset_n, safe.sim.force_n)),
     }
     extra.update(convergence_slopes(state.history))
     return RunResult(method="ilc", reference=reference, offset_n=state.best_offset_n, drive_v=safe.drive_v,

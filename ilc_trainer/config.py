@@ -150,6 +150,10 @@ class TrainConfig(_Section):
     validation: Literal["after_update", "matlab"] = Field(
         "after_update", description="max_fail bookkeeping: after_update, or matlab (checked before each update, "
         "the starting weights included, ties are not fails)")
+    warm_start: bool = Field(
+        True, description="train each iteration from the last iteration's weights (true), or re-initialise "
+        "them first (false: a fresh network per iteration; mapminmax keeps the ranges configured once, on "
+        "the first iteration's data, as Matlab's init(net) does)")
 
     @model_validator(mode="after")
     def _ratios(self) -> TrainConfig:
@@ -201,6 +205,13 @@ class ILCConfig(_Section):
     runout_s: float | None = Field(None, ge=0, le=60, description="run-out (0 V after the drive) the refinement brakes over "
                                    "and the safety check covers, s (default: until the free response has decayed, "
                                    "2 s for the APS 400)")
+    assessment: Literal["safe", "clipped"] = Field(
+        "safe", description="what each iteration assesses, selects and appends: safe (the drive made safe: "
+        "clipped, braked, scaled to the stroke) or clipped (the paper: the network's drive as generated, "
+        "clipped to +-v_max, as the plant played it); the run hands out the made-safe best drive either way")
+    past_voltage: bool = Field(
+        True, description="false zeroes the past-voltage inputs in training and rollout (a diagnostic, not "
+        "the paper's design; the observation layout is unchanged)")
 
     @field_validator("threads")
     @classmethod
@@ -220,6 +231,9 @@ class ILCConfig(_Section):
                              f"machine's {_gib(_memory_bytes())}; lower buffer_size, m or hidden, or raise decimation")
         if self.m % self.decimation:
             raise ValueError(f"decimation ({self.decimation}) must divide m ({self.m})")
+        if self.assessment == "clipped" and self.refine_steps > 0:
+            raise ValueError(f"assessment clipped is the paper's loop, which has no refinement: needs "
+                             f"refine_steps 0, got {self.refine_steps}")
         if self.keep_initial and self.init_points >= self.buffer_size:
             raise ValueError(f"keep_initial needs buffer_size ({self.buffer_size}) above init_points ({self.init_points})")
         return self

@@ -50,21 +50,40 @@ REFERENCE_COLOR, SIMULATED_COLOR = "tab:blue", "tab:red"  # the paper's colours
 def convergence_slopes(history: list[dict[str, Any]]) -> dict[str, float | None]:
     """Least-squares slopes of RMSE (N/it) and OPR (%/it) against the iteration number (Table 7).
 
-    ``None`` when fewer than two iterations were run.
+    ``rmse_slope_n_per_it`` and ``opr_slope_pct_per_it`` fit every iteration;
+    ``rmse_slope_improving_n_per_it`` fits only the successively improving ones (each iteration whose
+    RMSE is below every earlier one, the first included: the best-so-far curve's steps), the reading the
+    paper's remark on negative OPR slopes implies. ``None`` when fewer than two points are there to fit.
     """
-    its = np.array([h["iteration"] for h in history if "rmse_n" in h], dtype=float)
-    if its.size < 2:
-        return {"rmse_slope_n_per_it": None, "opr_slope_pct_per_it": None}
-    rmse = np.array([h["rmse_n"] for h in history if "rmse_n" in h], dtype=float)
-    opr = np.array([h.get("opr_pct", np.nan) for h in history if "rmse_n" in h], dtype=float)
-    def slope(y: np.ndarray) -> float:
-        k = float(np.polyfit(its, y, 1)[0])
-        # a flat series fits to round-off (e.g. -8e-15 %/it for OPR stuck at 100 %): call it flat
-        return 0.0 if abs(k) <= 1e-9 * max(1.0, float(np.max(np.abs(y)))) else k
-
-    out: dict[str, float | None] = {"rmse_slope_n_per_it": slope(rmse)}
-    out["opr_slope_pct_per_it"] = slope(opr) if np.all(np.isfinite(opr)) else None
+    rows = [h for h in history if "rmse_n" in h]
+    its = np.array([h["iteration"] for h in rows], dtype=float)
+    rmse = np.array([h["rmse_n"] for h in rows], dtype=float)
+    opr = np.array([h.get("opr_pct", np.nan) for h in rows], dtype=float)
+    improving = improving_mask(rmse)
+    out: dict[str, float | None] = {
+        "rmse_slope_n_per_it": _slope(its, rmse),
+        "opr_slope_pct_per_it": _slope(its, opr) if np.all(np.isfinite(opr)) else None,
+        "rmse_slope_improving_n_per_it": _slope(its[improving], rmse[improving]),
+    }
     return out
+
+
+def improving_mask(rmse_n: np.ndarray) -> np.ndarray:
+    """True where a value is below every earlier one (the first value included)."""
+    r = np.asarray(rmse_n, dtype=float)
+    if r.size == 0:
+        return np.zeros(0, dtype=bool)
+    earlier_min = np.concatenate([[np.inf], np.minimum.accumulate(r)[:-1]])
+    return r < earlier_min
+
+
+def _slope(x: np.ndarray, y: np.ndarray) -> float | None:
+    """Least-squares slope of ``y`` on ``x``; ``None`` for fewer than two points."""
+    if x.size < 2:
+        return None
+    k = float(np.polyfit(x, y, 1)[0])
+    # a flat series fits to round-off (e.g. -8e-15 %/it for OPR stuck at 100 %): call it flat
+    return 0.0 if abs(k) <= 1e-9 * max(1.0, float(np.max(np.abs(y)))) else k
 
 
 def _save(fig: Any, path: Path) -> Path:

@@ -184,6 +184,30 @@ def nguyen_widrow_(net: InverseMLP, generator: torch.Generator | None = None) ->
     out.bias.copy_(torch.rand(out.bias.shape, generator=generator, dtype=torch.float64).mul(2).sub(1))
 
 
+@torch.no_grad()
+def reinitialise_(net: InverseMLP, init: str, seed: int) -> None:
+    """Fresh weights and biases in place (``ilc.train.warm_start: false``), the same on any device.
+
+    ``init`` is ``ilc.train.init``: ``"torch"`` (``nn.Linear``'s default) or ``"nguyen_widrow"``; the
+    draws come from ``seed`` alone (the global torch RNG is left as it was), so a resumed run re-draws
+    the same. The ``mapminmax`` ranges are kept: Matlab configures them once (``configure``) and
+    ``init(net)`` re-draws only the weights and biases.
+    """
+    hidden, out = net.hidden_layer, net.output_layer
+    fresh = InverseMLP(hidden.in_features, hidden.out_features, net.v_max)  # a CPU twin drawn from seed
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        fresh.hidden_layer.reset_parameters()
+        fresh.output_layer.reset_parameters()
+    if init == "nguyen_widrow":
+        nguyen_widrow_(fresh, torch.Generator().manual_seed(seed))
+    elif init != "torch":
+        raise ValueError(f"init: expected 'torch' or 'nguyen_widrow', got {init!r}")
+    for dst, src in ((hidden, fresh.hidden_layer), (out, fresh.output_layer)):
+        dst.weight.copy_(src.weight)
+        dst.bias.copy_(src.bias)
+
+
 class MatlabRprop(torch.optim.Optimizer):
     """Matlab's ``trainrp`` update: ``delta <- delta * (1.2 if g g_old > 0, 0.5 if < 0, 1 if = 0)``,
     ``delta <- min(delta, deltamax)``, ``w <- w - delta sign(g)``, ``g_old <- g`` (the halved step is
