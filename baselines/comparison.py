@@ -674,7 +674,10 @@ def _stats(values: Sequence[float]) -> tuple[float, float]:
 
 
 #: per-run values the paper's Tables 5 and 7 add to :data:`METRICS` (iteration of the best drive, slopes)
-CONVERGENCE: tuple[str, ...] = ("iterations", "rmse_slope_n_per_it", "opr_slope_pct_per_it")
+CONVERGENCE: tuple[str, ...] = ("iterations", "rmse_slope_n_per_it", "rmse_slope_improving_n_per_it",
+                                 "opr_slope_pct_per_it")
+#: the slopes :func:`ilc_trainer.figures.convergence_slopes` fits (all iterations; the improving ones only)
+SLOPES: tuple[str, ...] = ("rmse_slope_n_per_it", "rmse_slope_improving_n_per_it", "opr_slope_pct_per_it")
 
 
 def _run_metrics(run_dir: str | Path) -> dict[str, Any]:
@@ -698,7 +701,7 @@ def _convergence(doc: dict[str, Any]) -> dict[str, float]:
     from ilc_trainer.figures import convergence_slopes
 
     out = {"iterations": _as_float(doc.get("best_iteration"))}
-    slopes = {k: doc.get(k) for k in ("rmse_slope_n_per_it", "opr_slope_pct_per_it")}
+    slopes = {k: doc.get(k) for k in SLOPES}
     if any(v is None for v in slopes.values()) and isinstance(doc.get("history"), list):
         fitted = convergence_slopes([h for h in doc["history"] if isinstance(h, dict) and "iteration" in h])
         slopes = {k: slopes[k] if slopes[k] is not None else fitted[k] for k in slopes}
@@ -925,8 +928,8 @@ def write_paper_tables(rows: Sequence[Row], path: str | Path, repeats: int = 1) 
 
     One line per experiment and method (and plant), mean ± sample std over the repeats: Table 5
     (RMSE N, OPR %, Iter. = the iteration of the best drive), Table 6 (r, e, c) and Table 7 (It. number,
-    RMSE slope N/it, OPR slope %/it: least-squares slopes over the iterations, blank for one-shot
-    methods), each followed by its Mean and Std rows over the experiments (as the paper's) and, where
+    RMSE slope N/it, OPR slope %/it: least-squares slopes over the iterations, and the RMSE slope over
+    the successively improving iterations only; blank for one-shot methods), each followed by its Mean and Std rows over the experiments (as the paper's) and, where
     the experiment is one of the paper's Exp 1-16, the paper's value in the last column group.
     """
     def cell(row: Row, key: str, digits: int) -> str:
@@ -943,8 +946,10 @@ def write_paper_tables(rows: Sequence[Row], path: str | Path, repeats: int = 1) 
          lambda n: tuple("" if v is None else f"{v:.3f}" for v in PAPER_TABLE6[n])),
         ("Table 7: convergence analysis", [("iterations", "It. number", 3),
                                            ("rmse_slope_n_per_it", "RMSE slope (N/it)", 4),
+                                           ("rmse_slope_improving_n_per_it", "RMSE slope, improving its (N/it)", 4),
                                            ("opr_slope_pct_per_it", "OPR slope (%/it)", 3)],
-         lambda n: (f"{PAPER_TABLE7[n][0]:.1f}", f"{PAPER_TABLE7[n][1]:.2f}", f"{PAPER_TABLE7[n][2]:.2f}")),
+         # the paper gives one RMSE slope (its definition unstated): under the all-iteration column
+         lambda n: (f"{PAPER_TABLE7[n][0]:.1f}", f"{PAPER_TABLE7[n][1]:.2f}", "", f"{PAPER_TABLE7[n][2]:.2f}")),
     ]
     lines = ["# Summary in the paper's layout (Tables 5-7)", "",
              (f"Mean ± sample std over {repeats} repeats (seed + k) per experiment and method; "

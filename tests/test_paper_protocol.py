@@ -1,0 +1,239 @@
+"""The paper's protocol like with like (issue 21): the clipped assessment, both slope definitions, the null
+model, a fresh network per iteration, the past-voltage diagnostic and the statistics script's repeats."""
+
+from __future__ import annotations
+
+import copy
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from ilc_trainer import algorithm
+from ilc_trainer.config import load_config
+from ilc_trainer.figures import convergence_slopes
+from ilc_trainer.network import InverseMLP, reinitialise_
+from shaker_env.limits import make_safe
+from shaker_env.metrics import rmse
+from shaker_env.observation import ObservationSpec
+
+ROOT = Path(__file__).resolve().parents[1]
+CI = ROOT / "configs" / "ci.yaml"
+#: ci.yaml as the paper's loop, tiny training
+PAPER_LOOP = ["ilc.refine_steps=0", "ilc.offset_mode=random", "ilc.keep_initial=false", "ilc.min_improvement=0",
+              "ilc.train.epochs=3", "ilc.threads=1", "output.rerun=off"]
+
+
+@pytest.fixture(autouse=True)
+def _one_thread() -> None:
+    torch.set_num_threads(1)
+
+
+def _stats_script():
+    spec = importlib.util.spec_from_file_location("paper_protocol_stats", ROOT / "scripts" / "paper_protocol_stats.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+# -- 1. the clipped assessment -------------------------------------------------------------------------
+def _constructed_run(assessment: str, monkeypatch: pytest.MonkeyPatch) -> tuple:
+    """One iteration whose network drive is replaced by a sine of 1.5 v_max: it has to be clipped and it
+    does not end at rest (make_safe's brake changes its last samples). The tolerance
+    is so wide that every sample is appended, so the buffer shows exactly which drive was appended."""
+    cfg = load_config(CI, [*PAPER_LOOP, f"ilc.assessment={assessment}", "ilc.max_iterations=1",
+                           "tolerance_n=1000000"])
+    ref = cfg.build_reference()
+    n = ref.force_n.size
+    v_max = algorithm.effective_v_max(cfg)
+    raw = 1.5 * v_max * np.sin(2 * np.pi * 0.4 * np.arange(n) / ref.fs_hz + 0.3)
+
+    def fake_rollout(net, spec, model, reference_n, offsets_n, **kwargs):
+        p = np.atleast_1d(offsets_n).size
+        return algorithm.Rollout(np.atleast_1d(offsets_n), np.tile(raw, (p, 1)), np.zeros((p, n)), np.zeros((p, n)))
+
+    monkeypatch.setattr(algorithm, "rollout", fake_rollout)
+    snaps = []
+    result = algorithm.run(cfg, on_iteration=lambda s: snaps.append(s.buffer.appended_v[-n:].copy()), reference=ref)
+    return cfg, ref, raw, v_max, result, snaps[0]
+
+
+def test_clipped_assessment_appends_the_unbraked_clipped_drive(monkeypatch: pytest.MonkeyPatch) -> None:
+    cfg, ref, raw, v_max, result, appended = _constructed_run("clipped", monkeypatch)
+    clipped = np.clip(raw, -v_max, v_max)
+    linear = cfg.build_model().linear_twin()
+    safe = make_safe(linear, clipped, v_max, brake_samples=algorithm.brake_window(ref.pad_samples, raw.size, ref.fs_hz))
+    # the constructed case: the brake does change the samples
+    assert np.max(np.abs(safe.drive_v - clipped)) > 0.1
+    np.testing.assert_array_equal(appended, clipped)  # as generated, clipped to +-v_max, nothing else
+    hist = result.history[0]
+    offset = hist["offset_n"]
+    assert hist["rmse_n"] == pytest.approx(rmse(ref.force_n + offset, linear.simulate(clipped).force_n), rel=1e-9)
+    assert hist["safe_rmse_n"] == pytest.approx(rmse(ref.force_n + offset, safe.sim.force_n), rel=1e-9)
+    # what the run hands out is the made-safe best drive, within voltage and stroke; both RMSEs side by side
+    np.testing.assert_allclose(result.drive_v, safe.drive_v, atol=1e-9)
+    assert np.max(np.abs(result.drive_v)) <= v_max + 1e-12
+    assert np.max(np.abs(linear.simulate(result.drive_v).displacement_m)) <= cfg.shaker_params().stroke_m
+    assert result.extra["assessed_rmse_n"] == pytest.approx(hist["rmse_n"], rel=1e-12)
+    assert result.extra["handed_out_rmse_n"] == pytest.approx(hist["safe_rmse_n"], rel=1e-9)
+    assert result.extra["handed_out_rmse_n"] != pytest.approx(result.extra["assessed_rmse_n"], rel=1e-3)
+
+
+def test_safe_assessment_appends_the_made_safe_drive(monkeypatch: pytest.MonkeyPatch) -> None:
+    cfg, ref, raw, v_max, result, appended = _constructed_run("safe", monkeypatch)
+    linear = cfg.build_model().linear_twin()
+    safe = make_safe(linear, raw, v_max, brake_samples=algorithm.brake_window(ref.pad_samples, raw.size, ref.fs_hz))
+    np.testing.assert_allclose(appended, safe.drive_v, atol=1e-12)
+    assert not np.allclose(appended, np.clip(raw, -v_max, v_max), atol=0.1)
+
+
+def test_clipped_assessment_with_the_refinement_is_a_config_error() -> None:
+    from ilc_trainer.config import ConfigError
+
+    with pytest.raises(ConfigError, match="assessment clipped.*refine_steps 0"):
+        load_config(CI, ["ilc.assessment=clipped", "ilc.refine_steps=5"])
+
+
+# -- 3. both slopes and the null model -------------------------------------------------------------------
+def test_both_slope_definitions_on_a_hand_computed_history() -> None:
+    # RMSE 10, 12, 8, 9, 5, 7 at iterations 1..6: all six fit to -17.5 / 17.5 = -1 N/it; the improving
+    # ones (1: 10, 3: 8, 5: 5) to -10 / 8 = -1.25 N/it
+    hist = [{"iteration": i + 1, "rmse_n": r, "opr_pct": 50.0} for i, r in enumerate([10, 12, 8, 9, 5, 7])]
+    slopes = convergence_slopes(hist)
+    assert slopes["rmse_slope_n_per_it"] == pytest.approx(-1.0, abs=1e-12)
+    assert slopes["rmse_slope_improving_n_per_it"] == pytest.approx(-1.25, abs=1e-12)
+    assert slopes["opr_slope_pct_per_it"] == 0.0
+    # a first iteration never beaten: one improving point, no improving slope
+    assert convergence_slopes(hist[:2])["rmse_slope_improving_n_per_it"] is None
+
+
+def test_null_model_mean_best_iteration_matches_the_closed_form() -> None:
+    """I.i.d. continuous RMSEs under the It-limit stop (7 unimproved, cap 100): the exact mean best
+    iteration is 6.368 (the issue's 20 000 simulated runs: 6.36); the null model's simulation agrees."""
+    stats = _stats_script()
+    exact = stats.iid_best_iteration_mean(7, 100)
+    assert 6.3 < exact < 6.45
+    rng = np.random.default_rng(2)
+    runs = stats.null_runs(rng.random(200_000), 20_000, rng, max_unimproved=7, max_iterations=100)
+    mean = np.mean([r["best_iteration"] for r in runs])
+    assert abs(mean - exact) <= 0.1
+    # the closed form itself against brute force on a short cap (every ordering of 5 distinct values is
+    # equally likely for continuous i.i.d. draws)
+    from itertools import permutations
+
+    perms = list(permutations(range(5)))
+    brute = np.mean([stats.run_statistics(list(p)[:stats.stop_length(np.array(p, float), 2, 5)])["best_iteration"]
+                     for p in perms])
+    assert stats.iid_best_iteration_mean(2, 5) == pytest.approx(brute, abs=1e-12)
+
+
+def test_stop_length_is_the_loops_rule() -> None:
+    stats = _stats_script()
+    # improvements at 1, 2, 5; three unimproved after 5 stop before iteration 9
+    r = np.array([9.0, 8.0, 8.5, 8.2, 7.0, 7.5, 7.1, 7.2, 1.0, 1.0])
+    assert stats.stop_length(r, 3, 100) == 8
+    assert stats.stop_length(r, 3, 6) == 6
+
+
+# -- 4. a fresh network per iteration --------------------------------------------------------------------
+def _entry_weights(overrides: list[str], monkeypatch: pytest.MonkeyPatch) -> tuple[list, list, object]:
+    cfg = load_config(CI, [*PAPER_LOOP, "ilc.max_iterations=3", "ilc.max_unimproved=5",
+                           "ilc.train.scaling=mapminmax", "ilc.train.init=nguyen_widrow", *overrides])
+    real = algorithm.train_rprop
+    before, after = [], []
+
+    def spy(net, *args, **kwargs):
+        before.append(copy.deepcopy(net.state_dict()))
+        report = real(net, *args, **kwargs)
+        after.append(copy.deepcopy(net.state_dict()))
+        return report
+
+    monkeypatch.setattr(algorithm, "train_rprop", spy)
+    algorithm.run(cfg)
+    return before, after, cfg
+
+
+def test_warm_start_false_reinitialises_the_network_each_iteration(monkeypatch: pytest.MonkeyPatch) -> None:
+    before, after, cfg = _entry_weights(["ilc.train.warm_start=false"], monkeypatch)
+    assert len(before) == 3
+    for it in (2, 3):
+        entry, previous = before[it - 1], after[it - 2]
+        fresh = InverseMLP(entry["hidden_layer.weight"].shape[1], cfg.ilc.hidden, 1.0, scaling="mapminmax")
+        fresh.load_state_dict(previous)
+        reinitialise_(fresh, "nguyen_widrow", algorithm.reinit_seed(cfg.seed, it))
+        for key in ("hidden_layer.weight", "hidden_layer.bias", "output_layer.weight", "output_layer.bias"):
+            torch.testing.assert_close(entry[key], fresh.state_dict()[key], rtol=0, atol=0)
+            assert not torch.equal(entry[key], previous[key])  # not the last iteration's trained weights
+        # mapminmax configured once, on the first iteration's data (Matlab's init keeps the ranges)
+        for key in ("in_min", "in_gain", "out_min", "out_gain"):
+            torch.testing.assert_close(entry[key], after[0][key], rtol=0, atol=0)
+    assert not torch.equal(before[1]["hidden_layer.weight"], before[2]["hidden_layer.weight"])  # a new draw each time
+
+
+def test_warm_start_true_continues_from_the_trained_weights(monkeypatch: pytest.MonkeyPatch) -> None:
+    before, after, _ = _entry_weights([], monkeypatch)
+    for it in (2, 3):
+        for key, value in after[it - 2].items():
+            torch.testing.assert_close(before[it - 1][key], value, rtol=0, atol=0)
+
+
+# -- 5. the past-voltage diagnostic ----------------------------------------------------------------------
+def test_past_voltage_false_zeroes_those_inputs_in_training_and_rollout() -> None:
+    cfg = load_config(CI, PAPER_LOOP)
+    spec = ObservationSpec(m=cfg.ilc.m, decimation=cfg.ilc.decimation, v_max=5.0)
+    model = cfg.build_model()
+    rng = np.random.default_rng(0)
+    v = rng.uniform(-5, 5, 400)
+    f = model.simulate(v).force_n
+    x = spec.build(f, v, f, np.arange(v.size))
+    algorithm.zero_past_voltage(x, spec)
+    np.testing.assert_array_equal(x[:, spec.window:2 * spec.window], 0.0)  # the past-voltage block, by value:
+    ref_block = spec.build(f, v, f, np.arange(v.size))
+    np.testing.assert_array_equal(x[:, :spec.window], ref_block[:, :spec.window])
+    np.testing.assert_array_equal(x[:, 2 * spec.window:], ref_block[:, 2 * spec.window:])
+    # the rollout with the inputs zeroed equals that of a network blind to them
+    torch.manual_seed(3)
+    for scaling in ("fixed", "mapminmax"):
+        net = InverseMLP(spec.size, 8, 5.0, scaling=scaling)
+        if scaling == "mapminmax":
+            net.configure(torch.as_tensor(x), torch.as_tensor(v / 5.0, dtype=torch.float32))
+        blind = copy.deepcopy(net)
+        with torch.no_grad():
+            blind.hidden_layer.weight[:, spec.window:2 * spec.window] = 0.0
+            if scaling == "mapminmax":  # zero raw input maps to (0 - in_min) * gain - 1: fold that shift out
+                shift = (0.0 - blind.in_min) * blind.in_gain - 1.0
+                blind.hidden_layer.bias += net.hidden_layer.weight[:, spec.window:2 * spec.window] @ \
+                    shift[spec.window:2 * spec.window]
+        ref = f[:300]
+        a = algorithm.rollout(net, spec, model, ref, np.array([0.0, 2.0]), past_voltage=False)
+        b = algorithm.rollout(blind, spec, model, ref, np.array([0.0, 2.0]))
+        np.testing.assert_allclose(a.drive_v, b.drive_v, atol=2e-5)
+        c = algorithm.rollout(net, spec, model, ref, np.array([0.0, 2.0]))
+        assert not np.allclose(a.drive_v, c.drive_v, atol=1e-3)  # the inputs did matter
+
+
+# -- 3. the statistics script -------------------------------------------------------------------------
+def test_statistics_script_reproduces_a_repeat_from_its_recorded_seed(tmp_path: Path) -> None:
+    stats = _stats_script()
+    out = tmp_path / "stats.json"
+    argv = ["--configs", str(CI), "--variants", "paper", "--repeats", "2", "--epochs", "4", "--null-draws", "50",
+            "--set", "ilc.max_iterations=3", "--out", str(out), "--runs", str(tmp_path / "runs"), "--quiet"]
+    assert stats.main(argv) == 0
+    doc = json.loads(out.read_text())
+    res = doc["results"]["ci"]["paper"]
+    assert res["n_repeats"] == 2 and res["epoch_cap"] == 4 and res["assessment"] == "clipped"
+    assert (res["goal_v2"], res["max_fail"]) == (0.01, 500)  # Table 2's
+    seeds = [r["seed"] for r in res["repeats"]]
+    assert seeds == [7, 8]  # ci's seed + k
+    rec = res["repeats"][1]
+    cfg = load_config(CI, [o for o in rec["overrides"] if not o.startswith("output.dir=")])
+    assert cfg.seed == rec["seed"]
+    again = algorithm.run(cfg)
+    assert [h["rmse_n"] for h in again.history] == rec["rmse_n"]
+    assert res["best_rmse_n"]["mean"] == pytest.approx(np.mean([min(r["rmse_n"]) for r in res["repeats"]]))
+    assert res["null"]["best_rmse_n"]["n"] == 100
+    # the null model draws from each repeat's own RMSEs: its best is never below that repeat's best
+    assert res["null"]["best_rmse_n"]["mean"] >= min(min(r["rmse_n"]) for r in res["repeats"]) - 1e-12
