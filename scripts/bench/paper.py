@@ -49,6 +49,8 @@ def run(quick: bool = False) -> dict[str, Any]:
         "command": "python -m ilc_trainer --config configs/paper.yaml " + " ".join(f"--set {o}" for o in overrides),
         "device": torch.cuda.get_device_name(0) if cuda else f"cpu ({torch.get_num_threads()} torch threads)",
         "epochs": epochs,
+        "epoch_cap": 3 if quick else 10000,  # Table 2's (paper.yaml), stated next to the numbers
+        "assessment": entry.get("assessment", "safe"),
         "train_stop": entry["train_stop"],
         "rows": int(entry["buffer_points"]),
         "train_wall_s": round(float(entry["train_wall_s"]), 2),
