@@ -53,8 +53,15 @@ from scipy import signal, special
 
 from ilc_trainer.buffer import VoltageBuffer, initial_voltages
 from ilc_trainer.config import Config, ConfigError
-from ilc_trainer.network import (DeviceError, InverseMLP, net_device, nguyen_widrow_, reinitialise_, resolve_device,
-                                 train_rprop)
+from ilc_trainer.network import (
+    DeviceError,
+    InverseMLP,
+    net_device,
+    nguyen_widrow_,
+    reinitialise_,
+    resolve_device,
+    train_rprop,
+)
 from ilc_trainer.outputs import RunResult
 from ilc_trainer.state import RefineState, TrainerState
 from shaker_env.limits import SafeDrive, make_safe, runout_samples

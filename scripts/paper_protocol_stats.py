@@ -208,6 +208,29 @@ def run_variant(config_path: str, variant: str, repeats: int, epochs: int, runs_
             "null": {"draws_per_repeat": null_draws, **summarise(null)}}
 
 
+def markdown_table(doc: dict[str, Any]) -> str:
+    """The README's table from a written JSON: one line per config and variant, mean +- std over the repeats,
+    and the null model's values beside them."""
+    def ms(d: dict[str, Any], digits: int = 2) -> str:
+        if d.get("mean") is None:
+            return "–"
+        return f"{d['mean']:.{digits}f} ± {d['std']:.{digits}f}"
+
+    lines = ["| config / variant | repeats | epoch cap | best RMSE (N) | best iteration | RMSE slope, all its (N/it) | "
+             "RMSE slope, improving its (N/it) | null: best iteration | null: slope all / improving (N/it) |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for name, entries in doc.get("results", {}).items():
+        for variant, r in entries.items():
+            if not r.get("n_repeats"):
+                continue
+            nl = r["null"]
+            lines.append(f"| {name} / `{variant}` | {r['n_repeats']} | {r['epoch_cap']} | {ms(r['best_rmse_n'])} | "
+                         f"{ms(r['best_iteration'])} | {ms(r['rmse_slope_n_per_it'])} | "
+                         f"{ms(r['rmse_slope_improving_n_per_it'])} | {ms(nl['best_iteration'])} | "
+                         f"{nl['rmse_slope_n_per_it']['mean']:.2f} / {nl['rmse_slope_improving_n_per_it']['mean']:.2f} |")
+    return "\n".join(lines)
+
+
 def _latest_results(path: Path, results: dict[str, Any]) -> dict[str, Any]:
     """``results`` updated with the entries a concurrent run of this script wrote to ``path`` meanwhile."""
     import json
@@ -237,6 +260,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="one more override for every run (after the variant's); repeatable")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--table", action="store_true", help="print the README's table from --out and run nothing")
     return p
 
 
@@ -245,6 +269,11 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
 
     def _main() -> int:
+        if args.table:
+            import json
+
+            print(markdown_table(json.loads(args.out.read_text())))
+            return 0
         if args.repeats < 1 or args.epochs < 1 or args.null_draws < 1:
             raise ValueError("--repeats, --epochs and --null-draws: expected >= 1")
         variants = [v.strip() for v in args.variants.split(",") if v.strip()]
