@@ -184,13 +184,27 @@ def repeat_record(task: comparison.Task, outcome: comparison.Outcome) -> dict[st
 
 
 def run_variant(config_path: str, variant: str, repeats: int, epochs: int, runs_dir: Path, null_draws: int,
-                extra: Sequence[str] = (), progress: bool = False) -> dict[str, Any]:
-    """All repeats of one (config, variant) through the sweep runner, and their statistics."""
+                extra: Sequence[str] = (), progress: bool = False, run_repeats: range | None = None) -> dict[str, Any]:
+    """All repeats of one (config, variant) through the sweep runner, and their statistics.
+
+    ``run_repeats``: run only these repeats (several processes can share the repeats); the statistics cover
+    every repeat whose run directory is finished, the others are listed as ``missing_repeats``.
+    """
     overrides = variant_overrides(variant, epochs, extra)
     tasks = comparison.plan([config_path], ["ilc"], repeats=repeats, out_dir=runs_dir / variant, overrides=overrides)
     t0 = time.process_time()
-    outcomes = comparison.execute(tasks, jobs=1, progress=progress)
-    records = [repeat_record(t, o) for t, o in zip(tasks, outcomes)]
+    mine = [t for t in tasks if run_repeats is None or t.repeat in run_repeats]
+    ran = dict(zip((t.key for t in mine), comparison.execute(mine, jobs=1, progress=progress)))
+    records, missing = [], []
+    for t in tasks:
+        outcome = ran.get(t.key)
+        if outcome is None:
+            rec = comparison.finished(t)
+            if rec is None:
+                missing.append(t.repeat)
+                continue
+            outcome = comparison.Outcome(t, "reused", 0.0, metrics=dict(rec.get("metrics") or {}))
+        records.append(repeat_record(t, outcome))
     ok = [r for r in records if "rmse_n" in r]
     ilc = comparison.task_config(tasks[0]).ilc
     rule = {"max_unimproved": ilc.max_unimproved, "max_iterations": ilc.max_iterations,
@@ -201,7 +215,7 @@ def run_variant(config_path: str, variant: str, repeats: int, epochs: int, runs_
             "epoch_cap": epochs, "goal_v2": ilc.train.goal, "max_fail": ilc.train.max_fail,
             "assessment": ilc.assessment, "warm_start": ilc.train.warm_start, "past_voltage": ilc.past_voltage,
             "init_points": ilc.init_points, "init_ramp_fraction": ilc.init_ramp_fraction, "stop_rule": rule,
-            "n_repeats": len(ok), "n_failed": len(records) - len(ok),
+            "n_repeats": len(ok), "n_failed": len(records) - len(ok), "missing_repeats": missing,
             "cpu_s_this_call": time.process_time() - t0,
             "run_wall_s": [r.get("wall_s") for r in ok],
             **summarise(ok), "repeats": records,
@@ -259,6 +273,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--runs", type=Path, default=Path("runs/paper_protocol_stats"), help="run directories")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="one more override for every run (after the variant's); repeatable")
+    p.add_argument("--run-repeats", default=None, metavar="A:B",
+                   help="run only repeats A..B-1 (others are read where finished; default: all)")
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--table", action="store_true", help="print the README's table from --out and run nothing")
     return p
@@ -280,6 +296,13 @@ def main(argv: list[str] | None = None) -> int:
         unknown = [v for v in variants if v not in VARIANTS]
         if unknown:
             raise ValueError(f"--variants: unknown {', '.join(unknown)}; expected some of {', '.join(VARIANTS)}")
+        run_repeats = None
+        if args.run_repeats is not None:
+            try:
+                a, b = (int(x) for x in args.run_repeats.split(":"))
+            except ValueError:
+                raise ValueError(f"--run-repeats: expected A:B (integers), got {args.run_repeats!r}") from None
+            run_repeats = range(a, b)
         configs = [CONFIGS.get(c.strip(), c.strip()) for c in args.configs.split(",") if c.strip()]
         for c in configs:
             load_config(c, variant_overrides(variants[0], args.epochs, args.overrides))  # bad input: before any run
@@ -300,7 +323,7 @@ def main(argv: list[str] | None = None) -> int:
             name = load_config(c).name
             for v in variants:
                 res = run_variant(c, v, args.repeats, args.epochs, args.runs, args.null_draws, args.overrides,
-                                  progress=not args.quiet)
+                                  progress=not args.quiet, run_repeats=run_repeats)
                 doc["results"] = _latest_results(args.out, doc["results"])  # another process may have added some
                 doc["results"].setdefault(name, {})[v] = res
                 atomic_write_json(args.out, doc)
