@@ -225,10 +225,11 @@ def run_variant(config_path: str, variant: str, repeats: int, epochs: int, runs_
 def markdown_table(doc: dict[str, Any]) -> str:
     """The README's table from a written JSON: one line per config and variant, mean +- std over the repeats,
     and the null model's values beside them."""
-    def ms(d: dict[str, Any], digits: int = 2) -> str:
+    def ms(d: dict[str, Any], of: int | None = None, digits: int = 2) -> str:
         if d.get("mean") is None:
             return "–"
-        return f"{d['mean']:.{digits}f} ± {d['std']:.{digits}f}"
+        text = f"{d['mean']:.{digits}f}" + (f" ± {d['std']:.{digits}f}" if d["n"] > 1 else "")
+        return text + (f" ({d['n']} of {of} repeats)" if of is not None and d["n"] < of else "")
 
     lines = ["| config / variant | repeats | epoch cap | best RMSE (N) | best iteration | RMSE slope, all its (N/it) | "
              "RMSE slope, improving its (N/it) | null: best iteration | null: slope all / improving (N/it) |",
@@ -240,7 +241,7 @@ def markdown_table(doc: dict[str, Any]) -> str:
             nl = r["null"]
             lines.append(f"| {name} / `{variant}` | {r['n_repeats']} | {r['epoch_cap']} | {ms(r['best_rmse_n'])} | "
                          f"{ms(r['best_iteration'])} | {ms(r['rmse_slope_n_per_it'])} | "
-                         f"{ms(r['rmse_slope_improving_n_per_it'])} | {ms(nl['best_iteration'])} | "
+                         f"{ms(r['rmse_slope_improving_n_per_it'], r['n_repeats'])} | {ms(nl['best_iteration'])} | "
                          f"{nl['rmse_slope_n_per_it']['mean']:.2f} / {nl['rmse_slope_improving_n_per_it']['mean']:.2f} |")
     return "\n".join(lines)
 

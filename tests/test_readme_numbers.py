@@ -89,7 +89,7 @@ def test_network_value_sentence_matches_its_results_file() -> None:
 
 def test_paper_yaml_runs_quoted_in_the_faithful_loop_section_match_their_records() -> None:
     doc = _json("docs/readme_numbers.json")
-    m = re.search(r"after \(`paper\.yaml` now[^*]*\*\*([\d.]+) → ([\d.]+) → ([\d.]+) N\*\*", README)
+    m = re.search(r"after \(`paper\.yaml` with the Matlab options.*?\*\*([\d.]+) → ([\d.]+) → ([\d.]+) N\*\*", README, re.S)
     assert m, "README: the after-run sentence of 'The paper's loop, faithfully' is missing"
     recorded = [row["rmse_n"] for row in doc["paper_matlab_run"]["iterations_recorded"]]
     assert len(recorded) == len(m.groups())
