@@ -237,3 +237,14 @@ def test_statistics_script_reproduces_a_repeat_from_its_recorded_seed(tmp_path: 
     assert res["null"]["best_rmse_n"]["n"] == 100
     # the null model draws from each repeat's own RMSEs: its best is never below that repeat's best
     assert res["null"]["best_rmse_n"]["mean"] >= min(min(r["rmse_n"]) for r in res["repeats"]) - 1e-12
+
+
+def test_statistics_script_bad_input_is_one_line_and_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    stats = _stats_script()
+    assert stats.main(["--variants", "nope", "--out", str(tmp_path / "s.json")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: --variants: unknown nope") and len(err.splitlines()) == 1
+    foreign = tmp_path / "foreign.json"
+    foreign.write_text('{"mine": 1}')
+    assert stats.main(["--configs", str(CI), "--out", str(foreign), "--runs", str(tmp_path / "runs")]) == 2
+    assert "refusing to overwrite" in capsys.readouterr().err and foreign.read_text() == '{"mine": 1}'
