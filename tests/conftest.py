@@ -53,3 +53,14 @@ def copy_run(src: Path, dst: Path, lab: dict[str, Any] | None = None) -> Path:
         cfg["lab"] = {**cfg.get("lab", {}), **lab}
         (dst / "config.yaml").write_text(yaml.safe_dump(cfg))
     return dst
+
+
+def load_script(name: str, module_name: str | None = None) -> Any:
+    """``scripts/<name>.py`` imported as a module (the scripts are not a package)."""
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[1] / "scripts" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(module_name or f"{name}_script", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module

@@ -3,13 +3,13 @@
 from __future__ import annotations
 
 import csv
-import importlib.util
 import json
 import re
 from pathlib import Path
 
 import pytest
 import yaml
+from conftest import load_script
 
 from baselines import comparison, registry
 from ilc_trainer.outputs import read_run
@@ -20,10 +20,7 @@ PAPER = ROOT.parent / "shared" / "paper"
 
 
 def _load_script():
-    spec = importlib.util.spec_from_file_location("compare_script", ROOT / "scripts" / "compare.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("compare")
 
 
 compare_script = _load_script()

@@ -4,13 +4,13 @@ model, a fresh network per iteration, the past-voltage diagnostic and the statis
 from __future__ import annotations
 
 import copy
-import importlib.util
 import json
 from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
+from conftest import load_script
 
 from ilc_trainer import algorithm
 from ilc_trainer.config import load_config
@@ -33,10 +33,7 @@ def _one_thread() -> None:
 
 
 def _stats_script():
-    spec = importlib.util.spec_from_file_location("paper_protocol_stats", ROOT / "scripts" / "paper_protocol_stats.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("paper_protocol_stats", "paper_protocol_stats")
 
 
 # -- 1. the clipped assessment -------------------------------------------------------------------------

@@ -13,6 +13,7 @@ import re
 from pathlib import Path
 
 import pytest
+from conftest import load_script
 
 ROOT = Path(__file__).resolve().parents[1]
 README = (ROOT / "README.md").read_text()
@@ -102,11 +103,7 @@ def test_paper_yaml_runs_quoted_in_the_faithful_loop_section_match_their_records
 def test_rl_leaderboard_is_its_results_file_and_the_readme_quotes_it() -> None:
     """``results/rl_leaderboard.md`` is generated from ``results/rl_leaderboard.json`` (scripts/rl_baselines.py),
     and the README's RL table rows are its rows."""
-    import importlib.util
-
-    spec = importlib.util.spec_from_file_location("rl_baselines_script", ROOT / "scripts" / "rl_baselines.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    script = load_script("rl_baselines")
     doc = _json("results/rl_leaderboard.json")
     board = (ROOT / "results" / "rl_leaderboard.md").read_text()
     assert board == script.leaderboard(doc), \

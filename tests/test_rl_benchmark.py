@@ -9,6 +9,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import load_script
 
 import shaker_env
 from shaker_env.env import TEST_SEEDS, TRAIN_SEEDS, EnvOptionError, SyntheticReferences
@@ -291,10 +292,7 @@ def test_ppo_and_bc_smoke_runs_train_and_evaluate() -> None:
 
 
 def _rl_baselines_script():
-    spec = importlib.util.spec_from_file_location("rl_baselines_script", ROOT_DIR / "scripts" / "rl_baselines.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("rl_baselines")
 
 
 def test_rl_baselines_per_algo_budgets_parse_and_reject_bad_entries() -> None:

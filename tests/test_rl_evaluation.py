@@ -4,13 +4,13 @@ validation-only selection and the leaderboard."""
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import json
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import load_script
 
 import shaker_env
 from shaker_env import score
@@ -144,10 +144,7 @@ def test_zero_and_optimum_policies_score_zero_and_one(fresh_cache) -> None:
 
 
 def _script(name: str):
-    spec = importlib.util.spec_from_file_location(name, ROOT_DIR / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script(name, name)
 
 
 def test_rl_evaluate_prints_count_ci_and_kinds_and_rejects_bad_policies(capsys, fresh_cache) -> None:

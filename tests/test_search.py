@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import csv
-import importlib.util
 from pathlib import Path
 
 import pytest
 import yaml
+from conftest import load_script
 
 from ilc_trainer.config import load_config
 
@@ -18,10 +18,7 @@ FAST = ["--set", "ilc.max_iterations=1", "--set", "ilc.train.epochs=5", "--set",
 
 
 def _load_script():
-    spec = importlib.util.spec_from_file_location("search_script", ROOT / "scripts" / "search.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("search")
 
 
 def test_search_writes_the_best_trial_as_a_runnable_config(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from conftest import load_script
 
 from baselines import comparison
 
@@ -174,10 +175,7 @@ def test_task_function_metrics_are_summarised_per_plant(configs: list[Path], tmp
 
 
 def _load_script():
-    spec = importlib.util.spec_from_file_location("compare_script_sweep", ROOT / "scripts" / "compare.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("compare", "compare_script_sweep")
 
 
 def _metric_rows(path: Path) -> list[dict]:
