@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from shaker_env.daq import unit_hint
 from shaker_env.io import atomic_write_json
 from shaker_env.model import ShakerModel
 from shaker_env.params import ShakerParams
@@ -51,23 +52,6 @@ CLIP_RUN_S = 0.002
 CLIP_RUN_SAMPLES = 5
 #: the file must sample at least this many times the band holding 99.9 % of the reference's power
 RATE_PER_BAND = 4.0
-#: unit factors a wrong declaration gives, per channel: (measured over true, what it looks like, the fix)
-UNIT_FACTORS: dict[str, tuple[tuple[float, str, str], ...]] = {
-    "force": (
-        (1 / 9.80665, "the acceleration looks like g: 9.8 x too small", "declare the column's unit (daq.units: g)"),
-        (9.80665, "the force looks 9.8 x too large (declared g, but in m/s^2?)", "check the column's unit"),
-        (1e-3, "the force looks 1000 x too small (kN, or km/s^2?)", "declare the column's unit (N, m/s^2)"),
-        (1e3, "the force looks 1000 x too large (mN, or mm/s^2?)", "declare the column's unit (N, m/s^2)"),
-    ),
-    "displacement": (
-        (1e3, "the displacement looks like mm: 1000 x too large", "declare the column's unit (daq.units: mm)"),
-        (1e2, "the displacement looks like cm: 100 x too large", "declare the column's unit (cm)"),
-        (1e6, "the displacement looks like µm: 10^6 x too large", "declare the column's unit (µm)"),
-        (1e-3, "the displacement looks 1000 x too small (km?)", "declare the column's unit (m)"),
-    ),
-}
-#: a gain within this factor of a unit factor is named as that factor
-UNIT_MATCH = 1.6
 
 
 class LabError(ValueError):
@@ -220,18 +204,6 @@ def rms_ratio(measured: np.ndarray, predicted: np.ndarray) -> float:
     """RMS of ``measured`` over RMS of ``predicted`` (zero-mean parts): a gain that a phase error does not lower."""
     den = float(np.std(predicted))
     return float(np.std(measured)) / den if den > 0 else float("inf")
-
-
-def unit_hint(gain: float, channel: str = "force") -> tuple[str, str] | None:
-    """``(what it looks like, what to do)`` when ``gain`` (measured over predicted ``channel``, ``force`` or
-    ``displacement``: the RMS ratio, signed by the correlation) is near a units factor or negative, else ``None``."""
-    if gain < 0:
-        return (f"the {channel} sensor looks inverted (measured {gain:.2f} x the prediction)",
-                "check the sensor's sign or its wiring")
-    for factor, looks, fix in UNIT_FACTORS[channel]:
-        if gain > 0 and abs(np.log(gain / factor)) < np.log(UNIT_MATCH):
-            return (f"{looks} (measured {gain:.3g} x the prediction)", fix)
-    return None
 
 
 def check_units(source: str, gain: float, channel: str = "force") -> None:

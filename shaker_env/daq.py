@@ -355,6 +355,40 @@ def map_columns(path: str | Path, headers: Sequence[str], spec: DaqSpec, line: i
     return out, ignored
 
 
+# -- units ---------------------------------------------------------------------------------------
+#: unit factors a wrong declaration gives, per channel: (measured over true, what it looks like, the fix)
+UNIT_FACTORS: dict[str, tuple[tuple[float, str, str], ...]] = {
+    "force": (
+        (1 / 9.80665, "the acceleration looks like g: 9.8 x too small", "declare the column's unit (daq.units: g)"),
+        (9.80665, "the force looks 9.8 x too large (declared g, but in m/s^2?)", "check the column's unit"),
+        (1e-3, "the force looks 1000 x too small (kN, or km/s^2?)", "declare the column's unit (N, m/s^2)"),
+        (1e3, "the force looks 1000 x too large (mN, or mm/s^2?)", "declare the column's unit (N, m/s^2)"),
+    ),
+    "displacement": (
+        (1e3, "the displacement looks like mm: 1000 x too large", "declare the column's unit (daq.units: mm)"),
+        (1e2, "the displacement looks like cm: 100 x too large", "declare the column's unit (cm)"),
+        (1e6, "the displacement looks like µm: 10^6 x too large", "declare the column's unit (µm)"),
+        (1e-3, "the displacement looks 1000 x too small (km?)", "declare the column's unit (m)"),
+    ),
+}
+#: a gain within this factor of a unit factor is named as that factor
+UNIT_MATCH = 1.6
+
+
+def unit_hint(gain: float, channel: str = "force", against: str = "the prediction") -> tuple[str, str] | None:
+    """``(what it looks like, what to do)`` when ``gain`` (measured over ``against`` for ``channel``, ``force``
+    or ``displacement``: e.g. the RMS ratio signed by the correlation, or a fitted gain over the expected
+    one) is near a units factor of :data:`UNIT_FACTORS` or negative, else ``None``. One table serves the
+    lab's checks and ``identify``'s warnings."""
+    if gain < 0:
+        return (f"the {channel} sensor looks inverted (measured {gain:.2f} x {against})",
+                "check the sensor's sign or its wiring")
+    for factor, looks, fix in UNIT_FACTORS[channel]:
+        if gain > 0 and abs(np.log(gain / factor)) < np.log(UNIT_MATCH):
+            return (f"{looks} (measured {gain:.3g} x {against})", fix)
+    return None
+
+
 # -- the rate ------------------------------------------------------------------------------------
 def time_unit_hint(fs_hz: float) -> str:
     """Which unit the time column is probably in, when seconds give an implausible rate."""

@@ -70,6 +70,7 @@ from typing import Any
 import numpy as np
 from scipy import optimize, signal
 
+from shaker_env.daq import unit_hint
 from shaker_env.io import atomic_write_csv, atomic_write_json, atomic_write_png
 from shaker_env.model import ShakerModel
 from shaker_env.params import ShakerParams
@@ -900,14 +901,6 @@ def check_distortion(record: ShakerTestRecord, fit: FitResult, frf: FRFEstimate)
 
 #: a fitted parameter this far from the model it is compared with (the APS 400's class by default) is named, relative
 CLASS_WARN_REL = 0.30
-#: gains of K_A a wrong unit gives (measured over true), and what it looks like
-K_UNIT_FACTORS: tuple[tuple[float, str], ...] = (
-    (1 / 9.80665, "the acceleration looks like g (K_A 9.8 x too small): declare it in m/s^2"),
-    (9.80665, "the acceleration looks 9.8 x too large (m/s^2 read as g?)"),
-    (1e-3, "the response looks 1000 x too small (kN, or km/s^2?)"),
-    (1e3, "the response looks 1000 x too large (mm/s^2 or mN?)"),
-)
-
 
 def class_warnings(params: ShakerParams, source: str, expected: ShakerParams | None = None) -> list[str]:
     """Warnings for fitted parameters far (> :data:`CLASS_WARN_REL`) from ``expected`` (default: the APS 400's class),
@@ -922,8 +915,8 @@ def class_warnings(params: ShakerParams, source: str, expected: ShakerParams | N
     if not far:
         return []
     k_ratio = params.k_a_n_per_v / ref.k_a_n_per_v
-    hint = next((text for factor, text in K_UNIT_FACTORS if text and abs(np.log(k_ratio / factor)) < np.log(1.6)), "")
-    return [f"{source}: fitted {', '.join(far)} far from {what}" + (f": {hint}" if hint else
+    hint = unit_hint(k_ratio, "force", f"the K_A of {what}")
+    return [f"{source}: fitted {', '.join(far)} far from {what}" + (f": {hint[0]}; {hint[1]}" if hint else
             ": check the units and sensitivities of the test's columns (force in N or acceleration in m/s^2, "
             "drive in V)")]
 
