@@ -54,7 +54,8 @@ SPACE: dict[str, tuple[str, str, Any]] = {
 OPTUNA_MISSING = "scripts/search.py needs Optuna, an optional extra: pip install 'shaker-grf[search]' (or -e '.[search]')"
 
 
-def _import_optuna() -> Any:
+def import_optuna() -> Any:
+    """Optuna, quiet; one clear error (:class:`baselines.comparison.CompareError`) where it is not installed."""
     try:
         import optuna
     except ImportError:
@@ -63,15 +64,22 @@ def _import_optuna() -> Any:
     return optuna
 
 
-def sample(trial: Any, names: list[str]) -> dict[str, Any]:
-    """The trial's values of the options ``names`` (keys of :data:`SPACE`), by config key."""
+def sample(trial: Any, names: list[str], space: dict[str, tuple[str, str, Any]] | None = None) -> dict[str, Any]:
+    """The trial's values of the options ``names`` (keys of ``space``, default :data:`SPACE`), by config key.
+
+    Kinds: ``categorical`` (choices), ``int_log`` (low, high), ``float_log`` (low, high; 3 significant
+    digits), ``float`` (low, high; 3 decimals).
+    """
+    space = SPACE if space is None else space
     values: dict[str, Any] = {}
     for name in names:
-        key, kind, spec = SPACE[name]
+        key, kind, spec = space[name]
         if kind == "categorical":
             values[key] = trial.suggest_categorical(name, list(spec))
         elif kind == "int_log":
             values[key] = trial.suggest_int(name, spec[0], spec[1], log=True)
+        elif kind == "float_log":
+            values[key] = float(f"{trial.suggest_float(name, spec[0], spec[1], log=True):.3g}")
         else:
             values[key] = round(trial.suggest_float(name, spec[0], spec[1]), 3)
     return values
@@ -179,7 +187,7 @@ def write_outputs(rows: list[dict[str, Any]], names: list[str], best: dict[str, 
 def search(configs: list[str], trials: int, out: Path, names: list[str], base: list[str], seed: int,
            max_wall_s: float | None, run_opts: dict[str, Any]) -> dict[str, Any]:
     """Run the search; returns ``{"rows", "best", "best_yaml"}``."""
-    optuna = _import_optuna()
+    optuna = import_optuna()
     if trials < 1:
         raise comparison.CompareError(f"--trials: expected >= 1, got {trials}")
     out.mkdir(parents=True, exist_ok=True)
