@@ -224,23 +224,30 @@ def run_variant(config_path: str, variant: str, repeats: int, epochs: int, runs_
 
 def markdown_table(doc: dict[str, Any]) -> str:
     """The README's table from a written JSON: one line per config and variant, mean +- std over the repeats,
-    and the null model's values beside them."""
+    and the null model's values beside them. ``best at it. 1``: repeats whose best iteration is the first;
+    ``later its / it. 1``: per repeat, the median RMSE of iterations 2.. over iteration 1's (above 1: the
+    loop's later networks are worse than its first)."""
     def ms(d: dict[str, Any], of: int | None = None, digits: int = 2) -> str:
         if d.get("mean") is None:
             return "–"
         text = f"{d['mean']:.{digits}f}" + (f" ± {d['std']:.{digits}f}" if d["n"] > 1 else "")
         return text + (f" ({d['n']} of {of} repeats)" if of is not None and d["n"] < of else "")
 
-    lines = ["| config / variant | repeats | epoch cap | best RMSE (N) | best iteration | RMSE slope, all its (N/it) | "
+    lines = ["| config / variant | repeats | epoch cap | best RMSE (N) | best iteration | best at it. 1 | "
+             "later its / it. 1 | RMSE slope, all its (N/it) | "
              "RMSE slope, improving its (N/it) | null: best iteration | null: slope all / improving (N/it) |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, entries in doc.get("results", {}).items():
         for variant, r in entries.items():
             if not r.get("n_repeats"):
                 continue
             nl = r["null"]
+            runs = [np.asarray(rep["rmse_n"], dtype=float) for rep in r["repeats"] if rep.get("rmse_n")]
+            first = sum(int(np.argmin(x)) == 0 for x in runs)
+            later = mean_std([float(np.median(x[1:]) / x[0]) for x in runs if len(x) > 1])
             lines.append(f"| {name} / `{variant}` | {r['n_repeats']} | {r['epoch_cap']} | {ms(r['best_rmse_n'])} | "
-                         f"{ms(r['best_iteration'])} | {ms(r['rmse_slope_n_per_it'])} | "
+                         f"{ms(r['best_iteration'])} | {first} of {len(runs)} | {ms(later)} | "
+                         f"{ms(r['rmse_slope_n_per_it'])} | "
                          f"{ms(r['rmse_slope_improving_n_per_it'], r['n_repeats'])} | {ms(nl['best_iteration'])} | "
                          f"{nl['rmse_slope_n_per_it']['mean']:.2f} / {nl['rmse_slope_improving_n_per_it']['mean']:.2f} |")
     return "\n".join(lines)

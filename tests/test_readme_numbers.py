@@ -109,7 +109,7 @@ def test_rl_leaderboard_is_its_results_file_and_the_readme_quotes_it() -> None:
     assert board == script.leaderboard(doc), \
         "results/rl_leaderboard.md: regenerate it with scripts/rl_baselines.py --from-json"
     rows = [line for line in board.splitlines() if line.startswith("| ") and not line.startswith("| method")]
-    for prefix in ("| zero drive", "| BC (", "| PPO (`configs/rl/ppo.yaml`)", "| ppo_lowstd ("):
+    for prefix in ("| zero drive", "| BC (", "| PPO (`configs/rl/ppo.yaml`)", "| ppo_lowstd (", "| sac_tuned ("):
         row = next(line for line in rows if line.startswith(prefix))
         assert _row(prefix) == [c.strip() for c in row.strip().strip("|").split("|")], prefix
 
@@ -126,3 +126,10 @@ def test_drive_limits_table_matches_its_results_file() -> None:
         assert _agrees(_quoted(cells[3]), r["rmse_n"]), line
         assert _agrees(_quoted(cells[4].lstrip("x")), r["rmse_ratio"]), line
         assert _agrees(_quoted(cells[5]), r["drive_max_slew_v_per_s"]), line
+
+
+def test_paper_protocol_table_is_the_scripts_table_of_its_results_file() -> None:
+    """The README's protocol table is ``scripts/paper_protocol_stats.py --table`` of ``docs/paper_protocol_stats.json``."""
+    script = load_script("paper_protocol_stats")
+    table = script.markdown_table(_json("docs/paper_protocol_stats.json"))
+    assert table in README, "README: paste `python scripts/paper_protocol_stats.py --table` into the protocol section"
