@@ -9,7 +9,7 @@
 Every reference of the split is played by default (``--episodes N``: the first N, kinds cycling), all
 at once through the native vector env (:func:`shaker_env.score.evaluate_policy`); the optimum of each
 reference comes from ``shaker_env/data/rl_optimum_v1.json`` (keyed by generator version, kind, seed and
-parameters), so no QP is solved for ``ShakerForceRL-v1``. ``zero`` drives nothing (score 0 by
+parameters), so no QP is solved for ``ShakerForceRL-v1`` and the four single-kind ids. ``zero`` drives nothing (score 0 by
 construction), ``optimum`` replays the held optimum (score 1 up to the solver's tolerance: a check of
 the protocol; it solves one QP per reference), ``ALGO:PATH`` loads an SB3 agent (its actions computed
 for all references in one batch), ``MODULE:NAME`` any ``obs -> action`` callable. ``--json`` writes

@@ -20,8 +20,9 @@ The optimum is solved once per (model, constraints, reference) with the QP core 
 process (:data:`CACHE_SIZE` entries); training envs usually run with ``score=False``. A synthetic
 reference is keyed by what made it (:func:`reference_key`: generator version, kind, seed, the generator's
 parameters with the duration, the padded length and the offset), not by its samples; the optima of
-``ShakerForceRL-v1``'s validation and test splits ship in :data:`OPTIMUM_FILE` under the same keys
-(written by ``scripts/rl_evaluate.py --write-optimum``), so scoring the whole test split solves no QP.
+the validation and test splits of ``ShakerForceRL-v1`` and the four single-kind ids ship in
+:data:`OPTIMUM_FILE` under the same keys (written by ``scripts/rl_evaluate.py --write-optimum --env ID``),
+so scoring their whole test split solves no QP.
 A shipped entry is used only for the model it was solved for and only if the reference's RMS still
 matches the one stored beside it (a generator changed without a version bump is solved afresh); a
 new generator version is a new key, so it is solved afresh too (and a test asks for the file to be

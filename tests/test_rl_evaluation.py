@@ -59,17 +59,28 @@ def test_the_three_splits_are_disjoint_by_seed_and_by_reference() -> None:
     assert env.unwrapped.episode.reference.meta["seed"] in SPLIT_SEEDS["validation"]
 
 
-def test_the_shipped_optima_cover_both_splits_and_equal_a_fresh_solve(fresh_cache) -> None:
+#: every -v1 id whose optima ship (ShakerForcePaper-v1's 20 s, 1 ms-held references are solved when scored)
+SHIPPED_IDS = {"ShakerForceRL-v1": 400, "ShakerForceBouncing-v1": 100, "ShakerForceWalking-v1": 100,
+               "ShakerForceRandomLow-v1": 100, "ShakerForceRandomHigh-v1": 100}
+
+
+@pytest.mark.parametrize("env_id", SHIPPED_IDS)
+def test_the_shipped_optima_cover_both_splits_and_equal_a_fresh_solve(env_id, fresh_cache) -> None:
     doc = json.loads(score.OPTIMUM_FILE.read_text())
     assert score.OPTIMUM_FILE.stat().st_size < 200_000  # a small file
     table = score.shipped_optima()
-    env = gym.make("ShakerForceRL-v1", split="test", score=False)
+    env = gym.make(env_id, split="test", score=False)
     task = env.unwrapped.task
     assert table["model"] == score._shipped_model(task.model)
     assert {g["generator_version"] for g in doc["groups"]} == {REFERENCE_VERSION}  # rewrite it on a version bump
     for split in ("validation", "test"):
-        sampler, pairs = score.split_references("ShakerForceRL-v1", split)
-        assert len(pairs) == 400
+        sampler, pairs = score.split_references(env_id, split)
+        assert len(pairs) == SHIPPED_IDS[env_id]
+        for kind in {k for k, _ in pairs}:  # every reference of the split, kind by kind
+            first = next(pair for pair in pairs if pair[0] == kind)
+            ep = task.episode(np.random.default_rng(0), sampler.make(*first, task.model.fs_hz, task.spec.m))
+            group = table["groups"][score._group_key(score.episode_key(ep), task.v_clip_v, task.action_hold)]
+            assert {seed for k, seed in pairs if k == kind} <= set(group), (split, kind)
         eps = {pair: task.episode(np.random.default_rng(0), sampler.make(*pair, task.model.fs_hz, task.spec.m))
                for pair in pairs[:8]}
         for (_, seed), ep in eps.items():
