@@ -65,6 +65,8 @@ SPACES: dict[str, dict[str, tuple[str, str, Any]]] = {
 }
 SPACES["td3"] = {k: v for k, v in SPACES["sac"].items() if k != "tau"}
 OFF_POLICY = ("sac", "td3")
+#: what a search writes into its folder (and so refuses to overwrite when another tool wrote it)
+OUTPUTS = ("trials.json", "trials.csv", "search.md", "search.png", "best.yaml")
 
 
 def _search_module() -> Any:
@@ -143,6 +145,10 @@ def search(args: argparse.Namespace) -> dict[str, Any]:
     store = out / "trials.json"
     key = _budget_key(args)
     previous: list[dict[str, Any]] = []
+    ours = [out / n for n in OUTPUTS]
+    if not store.is_file() and any(f.exists() for f in ours):
+        raise ValueError(f"{out}: holds {', '.join(f.name for f in ours if f.exists())} but no trials.json of "
+                         "scripts/rl_search.py; refusing to overwrite (choose another --out)")
     if store.is_file():
         doc = json.loads(store.read_text())
         if doc.get("generator") != "scripts/rl_search.py":

@@ -87,3 +87,7 @@ def test_bad_options_get_one_line(tmp_path: Path, capsys) -> None:
     (tmp_path / "t" / "trials.json").write_text("{}")
     assert script.main(["--algo", "sac", "--trials", "1", "--out", str(tmp_path / "t"), "--quiet"]) == 2
     assert "refusing to overwrite" in capsys.readouterr().err
+    (tmp_path / "u").mkdir()
+    (tmp_path / "u" / "search.md").write_text("my notes")
+    assert script.main(["--algo", "sac", "--trials", "1", "--out", str(tmp_path / "u"), "--quiet"]) == 2
+    assert "search.md" in capsys.readouterr().err and (tmp_path / "u" / "search.md").read_text() == "my notes"
