@@ -393,7 +393,11 @@ def call_task(fn: TaskFn, task: Task) -> Outcome:
 
 
 def _local_call(fn: TaskFn, task: Task) -> Outcome:
-    """In a local worker: drop the task's old completion record first (a rerun that fails is not finished)."""
+    """In a local worker: reuse a run that another sweep on the same folder finished since this one was
+    planned; else drop the task's old completion record first (a rerun that fails is not finished)."""
+    rec = None if task.overwrite else finished(task)
+    if rec is not None:  # checked again here, not only when planned: never redo (and so replace) a finished run
+        return Outcome(task, "reused", 0.0, metrics=dict(rec.get("metrics") or {}))
     (Path(task.run_dir) / TASK_FILE).unlink(missing_ok=True)
     return call_task(fn, task)
 

@@ -158,6 +158,27 @@ def test_a_killed_sweep_resumes_with_the_missing_tasks_only(configs: list[Path],
     assert all(comparison.finished(t) for t in tasks)
 
 
+def test_a_run_another_sweep_finished_meanwhile_is_reused_not_redone(configs: list[Path], tmp_path: Path) -> None:
+    """Two sweeps sharing a folder (e.g. --run-repeats split over two processes): a task the other one
+    finished after this one was planned is reused when its turn comes, and its files are kept."""
+    tasks = comparison.plan(configs[:1], ["twr"], repeats=2, out_dir=tmp_path, overrides=["twr.model_error_pct=5"])
+    ran: list[str] = []
+
+    def first_lets_the_other_sweep_finish_the_second(task: comparison.Task) -> dict:
+        ran.append(task.key)
+        if task.key == tasks[0].key:
+            other = comparison.execute([tasks[1]], jobs=1, fn=cheap_fn, progress=False)  # the other process
+            assert other[0].status == "ran"
+            (Path(tasks[1].run_dir) / "theirs.txt").write_text("kept")
+        return cheap_fn(task)
+
+    outcomes = comparison.execute(tasks, jobs=1, fn=first_lets_the_other_sweep_finish_the_second, progress=False)
+    assert ran == [tasks[0].key]  # the second task was not run again
+    assert [o.status for o in outcomes] == ["ran", "reused"]
+    assert (Path(tasks[1].run_dir) / "theirs.txt").read_text() == "kept"
+    assert all(comparison.finished(t) for t in tasks)
+
+
 # -- summaries ---------------------------------------------------------------------------------------------
 def test_task_function_metrics_are_summarised_per_plant(configs: list[Path], tmp_path: Path) -> None:
     plants = [{"name": "nominal", "gain": 1.0}, {"name": "soft", "gain": 2.0}]
