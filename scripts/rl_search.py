@@ -150,8 +150,11 @@ def search(args: argparse.Namespace) -> dict[str, Any]:
         raise ValueError(f"{out}: holds {', '.join(f.name for f in ours if f.exists())} but no trials.json of "
                          "scripts/rl_search.py; refusing to overwrite (choose another --out)")
     if store.is_file():
-        doc = json.loads(store.read_text())
-        if doc.get("generator") != "scripts/rl_search.py":
+        try:
+            doc = json.loads(store.read_text())
+        except ValueError as exc:
+            raise ValueError(f"{store}: not JSON ({exc}); refusing to overwrite") from None
+        if not isinstance(doc, dict) or doc.get("generator") != "scripts/rl_search.py":
             raise ValueError(f"{store}: not written by scripts/rl_search.py; refusing to overwrite")
         previous = [r for r in doc.get("rows", []) if doc.get("budget") == key and r.get("state") == "complete"]
     study = optuna.create_study(direction="maximize", sampler=optuna.samplers.TPESampler(seed=args.seed))
