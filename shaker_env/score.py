@@ -467,14 +467,17 @@ def write_optimum_file(env_id: str, splits: tuple[str, ...] = ("validation", "te
     model_id = _shipped_model(task.model)
     hold = task.action_hold if task.score_hold else 1
     groups: dict[str, dict[str, Any]] = {}
+    commands: dict[str, str] = {}
     try:
         old = json.loads(file.read_text())
     except (OSError, ValueError):
         old = None
     if isinstance(old, dict) and old.get("format") == OPTIMUM_FORMAT and old.get("model") == model_id:
+        commands.update(old.get("commands", {}))
         for g in old.get("groups", []):
             groups[_group_key((g["generator_version"], g["kind"], 0, json.dumps(g["params"], sort_keys=True),
                                g["n_samples"], float(g["offset_n"])), g["v_max_v"], g["action_hold"])] = g
+    commands[env_id] = command
     t0 = time.perf_counter()
     for split in splits:
         sampler, pairs = split_references(env_id, split, n_episodes)
@@ -499,7 +502,8 @@ def write_optimum_file(env_id: str, splits: tuple[str, ...] = ("validation", "te
                "about": "rmse_optimum_n and rmse_zero_n (N) per seed of the -v1 validation/test references, keyed "
                         "by generator version, kind, parameters, samples, offset, v_max and hold "
                         "(shaker_env.score.reference_key)",
-               "model": model_id, "tolerance": SCORE_TOLERANCE, "command": command,
+               "model": model_id, "tolerance": SCORE_TOLERANCE,
+               "commands": dict(sorted(commands.items())),
                "groups": [{**g, "optima": dict(sorted(g["optima"].items(), key=lambda kv: int(kv[0])))}
                           for g in groups.values()]}
         file.parent.mkdir(parents=True, exist_ok=True)

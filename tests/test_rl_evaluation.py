@@ -97,6 +97,15 @@ def test_the_shipped_optima_cover_both_splits_and_equal_a_fresh_solve(env_id, fr
             assert shipped == pytest.approx(fresh, rel=1e-6), (split, kind, seed)
 
 
+def test_the_optimum_file_keeps_each_ids_groups_and_command(tmp_path, fresh_cache) -> None:
+    file = tmp_path / "optima.json"
+    score.write_optimum_file("ShakerForceWalking-v1", ("test",), file, n_episodes=1, command="walk")
+    score.write_optimum_file("ShakerForceBouncing-v1", ("test",), file, n_episodes=1, command="bounce")
+    doc = json.loads(file.read_text())
+    assert doc["commands"] == {"ShakerForceBouncing-v1": "bounce", "ShakerForceWalking-v1": "walk"}
+    assert sorted(g["kind"] for g in doc["groups"]) == ["bouncing", "walking"]
+
+
 def test_a_new_generator_version_or_a_changed_reference_is_solved_afresh(tmp_path, monkeypatch, fresh_cache) -> None:
     file = tmp_path / "optima.json"
     score.write_optimum_file("ShakerForceWalking-v1", ("test",), file, n_episodes=1)
