@@ -722,9 +722,12 @@ def apply_override(data: dict[str, Any], assignment: str, source: str = "--set")
 
 def set_dotted(data: dict[str, Any], key: str, value: Any, source: str = "override") -> None:
     """Set ``data[a][b][c] = value`` for ``key = "a.b.c"`` in place (sections created as needed)."""
-    parts = [p for p in key.strip().split(".") if p]
-    if not parts:
+    parts = [p.strip() for p in key.strip().split(".")]
+    if not any(parts):
         raise ConfigError(f"{source}: empty key")
+    if not all(parts):
+        # a doubled, leading or trailing dot is a typo: read loosely, it would name another key than meant
+        raise ConfigError(f"{source}: {key.strip()!r} has an empty part between its dots (expected section.key)")
     node = data
     for p in parts[:-1]:
         child = node.get(p)

@@ -204,9 +204,11 @@ def read_measured(path: Path, fs_hz: float, n_drive: int, n_total: int, moving_m
 
 
 
-def best_lag_samples(measured: np.ndarray, predicted: np.ndarray, max_lag: int) -> tuple[int, float]:
-    """The lag (samples, > 0: the measurement is late) maximising ``|cross-correlation|``, and its (signed)
-    correlation: negative where the measurement is the prediction inverted."""
+def best_lag_samples(measured: np.ndarray, predicted: np.ndarray, max_lag: int,
+                     positive: bool = False) -> tuple[int, float]:
+    """The lag (samples, > 0: the measurement is late) within ``±max_lag`` maximising ``|cross-correlation|``
+    (``positive``: the correlation itself), and its signed correlation: negative where the measurement is
+    the prediction inverted."""
     a = measured - measured.mean()
     b = predicted - predicted.mean()
     n = a.size
@@ -214,7 +216,7 @@ def best_lag_samples(measured: np.ndarray, predicted: np.ndarray, max_lag: int) 
     xc = np.fft.irfft(np.fft.rfft(a, size) * np.conj(np.fft.rfft(b, size)), size)
     lags = np.concatenate([np.arange(0, max_lag + 1), np.arange(-max_lag, 0)])
     values = xc[lags % size]
-    i = int(np.argmax(np.abs(values)))
+    i = int(np.argmax(values if positive else np.abs(values)))
     denom = float(np.linalg.norm(a) * np.linalg.norm(b)) or 1.0
     return int(lags[i]), float(values[i] / denom)
 
@@ -261,7 +263,8 @@ def refit(run: LabRun, history: list[tuple[np.ndarray, np.ndarray]], current: Sh
         return {"used": False, "error": str(exc)}
     nominal = run.model.params
     model_nrmse = _nrmse(run.model, history)
-    better = fit.nrmse < model_nrmse
+    # a fit no better than predicting no force at all (NRMSE 1) has learnt nothing about the shaker
+    better = fit.nrmse < min(model_nrmse, 1.0)
     return {"used": bool(better), "params": fit.params.to_dict(), "nrmse_fit": fit.nrmse,
             "nrmse_model": model_nrmse, "changes_pct": fit.changes_pct(nominal), "nfev": fit.nfev,
             "nrmse_unbounded": free_nrmse, "outside": outside}
@@ -489,6 +492,7 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
         raise LabError(f"{measured_path}: no such file (the DAQ recording of play {k})")
     src = str(measured_path)
     s = run.settings
+    _refuse_own_file(run, measured_path, history)
 
     # 1: read and align
     meas = read_measured(measured_path, run.fs_hz, n, n_total, run.model.params.moving_mass_kg, drive_v=drive,
@@ -594,6 +598,29 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     return {"already": False, "play": k, "measured": metrics, "refit": refit_info, "next": nxt}
 
 
+#: a match beyond the lag bound names a clock offset only where its correlation beats the best within by this
+LAG_MARGIN = 0.05
+#: what the loop writes in a play folder; none of them is ever a recording
+OWN_FILES: tuple[str, ...] = ("predicted.csv", "measured.csv", "drive.csv", NETWORK_DRIVE_NAME)
+
+
+def _refuse_own_file(run: LabRun, path: Path, history: list[dict[str, Any]]) -> None:
+    """Refuse a file the loop wrote (a play's prediction, measurement or drive) handed in as a recording.
+
+    Read as a DAQ file, ``predicted.csv`` confirms its own prediction and would raise the level without
+    the loop ever seeing the shaker: judged by its bytes (a copy anywhere) and by its place.
+    """
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    for info in history:
+        d = run.play_dir(int(info["play"]))
+        for name in OWN_FILES:
+            own = d / name
+            if own.is_file() and (own.resolve() == path.resolve()
+                                  or hashlib.sha256(own.read_bytes()).hexdigest() == digest):
+                raise LabError(f"{path}: this is {own.relative_to(run.run_dir)}, a file the loop wrote, not a "
+                               f"recording: hand in the DAQ's recording of play {history[-1]['play']}")
+
+
 def _check(run: LabRun, k: int, src: str, meas: MeasuredPlay, pred: dict[str, np.ndarray], n: int,
            earlier: dict[int, np.ndarray]) -> dict[str, Any]:
     """Step 2: what play ``k``'s measurement must pass before the loop learns from it (:mod:`ilc_trainer.lab_checks`).
@@ -618,20 +645,33 @@ def _check(run: LabRun, k: int, src: str, meas: MeasuredPlay, pred: dict[str, np
             disp_meas = None
         else:
             checks.check_channel(src, "displacement_m", meas.channels["displacement_m"], meas.file_fs_hz)
-    max_lag = int(round(s.max_lag_s * run.fs_hz))
-    search = max(int(round(run.fs_hz)), 4 * max_lag)  # look a second either way: a lag beyond the bound is named
-    lag, lag_corr = best_lag_samples(meas.force_n[:n], pred_f[:n], min(search, n // 2))
-    corr = float(np.corrcoef(meas.force_n[:n], pred_f[:n])[0, 1]) if np.std(meas.force_n[:n]) > 0 else 0.0
-    if lag_corr < 0 and -lag_corr >= s.min_correlation:
+    # Sign and lag are judged within the lag bound: a periodic force matches itself inverted half a period
+    # away, so the best match over a wide window would call a slower shaker's response an inverted sensor.
+    # The wide window (a second either way) only names a clock offset, where it matches clearly better.
+    f_n, p_n = meas.force_n[:n], pred_f[:n]
+    max_lag = min(int(round(s.max_lag_s * run.fs_hz)), n // 2)
+    lag, lag_corr = best_lag_samples(f_n, p_n, max_lag, positive=True)
+    _, signed_corr = best_lag_samples(f_n, p_n, max_lag)
+    wide_lag, wide_corr = best_lag_samples(f_n, p_n, min(max(int(round(run.fs_hz)), 4 * max_lag), n // 2), positive=True)
+    corr = float(np.corrcoef(f_n, p_n)[0, 1]) if np.std(f_n) > 0 else 0.0
+    inverted = signed_corr < 0 and -signed_corr >= s.min_correlation
+    shifted = abs(wide_lag) > max_lag and wide_corr >= s.min_correlation and wide_corr > lag_corr + LAG_MARGIN
+    if inverted and shifted and abs(wide_corr + signed_corr) <= LAG_MARGIN:
+        raise LabError(f"{src}: the measured force matches the prediction of play {k} about as well inverted (correlation "
+                       f"{signed_corr:.2f} within lab.max_lag_s {s.max_lag_s:g} s) as shifted by "
+                       f"{wide_lag / run.fs_hz * 1e3:+.1f} ms ({wide_corr:.2f}): a sign error and a clock offset "
+                       "cannot be told apart on this force: record the drive's loopback (voltage_v) and set "
+                       "lab.align: loopback")
+    if inverted and not (shifted and wide_corr > -signed_corr):
         raise LabError(f"{src}: the measured force is the prediction of play {k} inverted (correlation "
-                       f"{lag_corr:.2f}): check the sensor's sign or its wiring")
+                       f"{signed_corr:.2f} within lab.max_lag_s {s.max_lag_s:g} s): check the sensor's sign or its wiring")
+    if shifted:
+        raise LabError(f"{src}: the measured force best matches the prediction {wide_lag / run.fs_hz * 1e3:+.1f} ms "
+                       f"shifted (correlation {wide_corr:.2f}, {lag_corr:.2f} within lab.max_lag_s {s.max_lag_s:g} s): "
+                       "check t_s = 0 at the drive's first sample")
     if not lag_corr >= s.min_correlation:
         raise LabError(f"{src}: correlation with the predicted force of play {k} is {lag_corr:.2f} at best (below "
                        f"lab.min_correlation {s.min_correlation:g}): not the response to this drive?")
-    if abs(lag) > max_lag:
-        raise LabError(f"{src}: the measured force best matches the prediction {lag / run.fs_hz * 1e3:+.1f} ms "
-                       f"shifted (beyond lab.max_lag_s {s.max_lag_s:g} s): check t_s = 0 at the "
-                       "drive's first sample")
     # units first (the most specific reading), then the right play, then any other gain
     gain = rms_ratio(meas.force_n[:n], pred_f[:n])
     checks.check_units(src, gain, "force")

@@ -27,6 +27,10 @@ import numpy as np
 
 #: least normalised correlation of a loopback column with the drive for it to be taken as the drive
 MIN_LOOPBACK_CORRELATION = 0.9
+#: ``prediction``: the match as recorded must beat the inverted one by this (normalised correlation)
+SIGN_MARGIN = 0.02
+#: ... and only where the inverted match means something (below, the lab's correlation check names the file)
+MIN_SIGN_CORRELATION = 0.5
 #: the modes of ``lab.align``
 ALIGN_MODES = ("time", "loopback", "prediction")
 
@@ -116,7 +120,22 @@ def drive_start_s(mode: str, t_s: np.ndarray, fs_hz: float, *, drive_v: np.ndarr
         raise AlignmentError("lab.align: prediction needs the measured force and the play's prediction")
     n_grid = int(np.floor((t_s[-1] - t0) * fs_hz + 1e-9)) + 1
     signal = on_grid(t_s, force_n, t0, fs_hz, n_grid)
-    shift, corr = best_shift(signal, np.asarray(predicted_n, dtype=float), max_shift)
+    template = np.asarray(predicted_n, dtype=float)
+    shift, corr = best_shift(signal, template, max_shift)
+    # A periodic force matches itself inverted half a period away: where the inverted match is about as
+    # good, neither the start nor the sign can be told from the force, and the loop would learn from a
+    # recording placed half a period off (or an inverted sensor taken as a slower shaker).
+    shift_inv, corr_inv = best_shift(signal, -template, max_shift)
+    if corr_inv >= MIN_SIGN_CORRELATION and corr_inv > corr - SIGN_MARGIN:
+        found = (f"as recorded {corr:.2f} ({(shift - 1) / fs_hz:+.3f} s), inverted {corr_inv:.2f} "
+                 f"({(shift_inv - 1) / fs_hz:+.3f} s)")
+        if corr_inv > corr + SIGN_MARGIN:
+            raise AlignmentError(f"the force matches the prediction inverted better than as recorded ({found}): "
+                                 "check the sensor's sign or its wiring")
+        raise AlignmentError(f"the force matches the prediction inverted about as well as recorded ({found}): "
+                             "its start and sign cannot be told from the force: record the drive's loopback "
+                             "(a voltage_v column, lab.align: loopback) or start the recording with the drive "
+                             "(lab.align: time)")
     # the model's sample 0 is read one sample after the drive's first sample is written
     start = t0 + (shift - 1) / fs_hz
     if t0 <= 0.0 and abs(start) <= keep_clock_within_s:

@@ -72,7 +72,8 @@ def check_overrides(overrides: list[str] | tuple[str, ...], verb: str) -> None:
     """Refuse ``--set`` keys outside :data:`SET_SECTIONS` (and, for ``lab next``, :data:`FROZEN_LAB_KEYS`)."""
     refused, frozen = [], []
     for item in overrides:
-        key = item.split("=", 1)[0].strip()
+        # the key as the config reads it (spaces around its dots dropped), so no spelling slips past the freeze
+        key = ".".join(p.strip() for p in item.split("=", 1)[0].strip().split("."))
         section = key.split(".", 1)[0]
         if section not in SET_SECTIONS:
             refused.append(key)

@@ -642,15 +642,16 @@ def _read_mat(path: Path, spec: DaqSpec) -> DaqRecording:
                 for key, item in fh.items():
                     if isinstance(item, h5py.Dataset) and item.dtype.kind in "fiu":
                         variables[key] = np.asarray(item[()], dtype=float)
-        except OSError as exc:
+        except (OSError, RuntimeError, ValueError, KeyError, TypeError) as exc:  # h5py's damaged-file errors
             raise DaqFileError(path, f"not a readable MATLAB v7.3 file ({exc})") from None
         fmt = "mat v7.3"
     else:
         from scipy import io as sio
+        from scipy.io.matlab import MatReadError
 
         try:
             raw = sio.loadmat(path, squeeze_me=False)
-        except (ValueError, TypeError, NotImplementedError, OSError) as exc:
+        except (MatReadError, ValueError, TypeError, NotImplementedError, OSError, EOFError) as exc:
             raise DaqFileError(path, f"not a readable MATLAB file ({exc})") from None
         variables = {k: np.asarray(v, dtype=float) for k, v in raw.items()
                      if not k.startswith("__") and isinstance(v, np.ndarray) and v.dtype.kind in "fiu"}

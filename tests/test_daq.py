@@ -411,3 +411,30 @@ def test_lab_status_redraws_the_figure_and_recording_only_when_stale(run_dir, mo
     os.utime(run_dir / "lab" / "play01" / "play.json", (later, later))
     lab.status(run_dir)
     assert drawn == ["rrd"]
+
+
+@pytest.mark.parametrize("cut", [0, 10, 200, "half"])
+@pytest.mark.parametrize("version", ["v5", "v7.3"])
+def test_a_truncated_mat_file_gives_one_clear_line(tmp_path, version, cut):
+    """A recording cut short in the copy (or empty) names the file, never a scipy or h5py traceback."""
+    t = np.arange(2000) / 1000.0
+    whole = tmp_path / f"whole_{version}.mat"
+    if version == "v5":
+        from scipy import io as sio
+
+        sio.savemat(whole, {"t_s": t[:, None], "force_n": np.sin(t)[:, None]})
+    else:
+        import h5py
+
+        with h5py.File(whole, "w", userblock_size=512) as fh:
+            fh["t_s"] = t[None, :]
+            fh["force_n"] = np.sin(t)[None, :]
+        with open(whole, "r+b") as fh:
+            fh.write(b"MATLAB 7.3 MAT-file".ljust(128, b" "))
+    data = whole.read_bytes()
+    keep = len(data) // 2 if cut == "half" else (cut if version == "v5" else 512 + cut)
+    path = tmp_path / "cut.mat"
+    path.write_bytes(data[:keep])
+    with pytest.raises(daq.DaqFileError) as info:
+        daq.read(path)
+    assert str(info.value).startswith(str(path)) and "\n" not in str(info.value)

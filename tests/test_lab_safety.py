@@ -378,3 +378,72 @@ def test_identify_names_acceleration_in_g(tmp_path, capsys):
     # the honest test warns about nothing of the kind
     assert identify(["--input", str(test), "--out", str(tmp_path / "s2.yaml")]) == 0
     assert "far from" not in capsys.readouterr().err
+
+
+# -- faults a review found (each once let a wrong file or typo through) ----------------------------
+@pytest.mark.parametrize("name", ["predicted.csv", "drive.csv", "copy of predicted.csv"])
+def test_the_loops_own_files_are_refused_as_a_recording(started, tmp_path, name):
+    """Read as a DAQ file, play 1's own prediction 'confirmed' itself and raised the level blind."""
+    run_dir, _ = started
+    own = run_dir / "lab" / "play01" / name.removeprefix("copy of ")
+    path = own
+    if name.startswith("copy"):
+        path = tmp_path / "recording.csv"
+        shutil.copyfile(own, path)
+    refused(run_dir, path, "a file the loop wrote, not a recording")
+
+
+def test_a_doubled_dot_in_set_is_refused_not_ignored(started, tmp_path):
+    """``lab..stroke_margin_m`` slipped past the freeze and was then dropped: the user believed in a 2 cm margin."""
+    run_dir, plant = started
+    path = daq(tmp_path / "p1.csv", plant.play(drive_of(run_dir, 1)))
+    for key in ("lab..stroke_margin_m=0.02", "lab. stroke_margin_m=0.02", ".lab.max_lag_s=0.1"):
+        with pytest.raises((lab.LabError, ConfigError), match="frozen|empty part|cannot be changed"):
+            lab.next_play(run_dir, path, [key])
+    assert not (run_dir / "lab" / "play02").exists()
+
+
+def _slow_plant(run_dir, **kw):
+    """The run's shaker with omega_A 20 % low: inside the +-25 % region, its response lags the prediction."""
+    import dataclasses
+
+    from shaker_env.plant import SimulatedPlant
+
+    run = lab.open_run(run_dir)
+    params = dataclasses.replace(run.model.params, omega_a_rad_s=0.8 * run.model.params.omega_a_rad_s)
+    return SimulatedPlant(params, run.fs_hz, noise_force_n=1.0, seed=1, **kw)
+
+
+def test_a_slower_shaker_in_the_region_is_not_called_an_inverted_sensor(started, tmp_path):
+    """A 2 Hz walk matches itself inverted half a period away: over a one-second search window a slower
+    shaker's honest response was diagnosed as an inverted sensor, and following that advice fed the loop
+    sign-inverted data. Sign and lag are judged within lab.max_lag_s; the wide window only names a clock offset."""
+    run_dir, _ = started
+    meas = _slow_plant(run_dir).play(drive_of(run_dir, 1))
+    res = lab.next_play(run_dir, daq(tmp_path / "slow.csv", meas), ["lab.align=time"])
+    assert res["measured"]["lag_correlation"] > 0.8
+    assert abs(res["measured"]["lag_ms"]) <= 50.0
+
+
+@pytest.mark.parametrize("flip", [False, True])
+def test_where_the_force_cannot_tell_sign_from_start_the_file_is_refused_naming_the_loopback(started, tmp_path, flip):
+    """Aligned by the prediction, the same slower shaker matches as well inverted: honest or flipped, the file
+    is refused (never learnt from half a period off), and the message names the loopback."""
+    run_dir, _ = started
+    meas = _slow_plant(run_dir).play(drive_of(run_dir, 1))
+    sign = -1.0 if flip else 1.0
+    path = daq(tmp_path / "slow.csv", meas, acceleration_m_s2=sign * meas.force_n / 31.2,
+               displacement_m=sign * meas.displacement_m)
+    refused(run_dir, path, "lab.align: loopback")
+
+
+def test_a_refit_no_better_than_predicting_no_force_is_not_used(started):
+    """A sign-inverted play: the bounded fit beats the model (whose error is twice the force) but explains
+    nothing (NRMSE >= 1); taking it would plan the next drive on a model that learnt no shaker."""
+    run_dir, _ = started
+    run = lab.open_run(run_dir)
+    drive = np.concatenate([drive_of(run_dir, 1), np.zeros(run.n_runout)])
+    inverted = -run.model.simulate(drive).force_n
+    info = lab.refit(run, [(drive, inverted)], run.model.params)
+    assert info["nrmse_model"] > 1.5 and info["nrmse_fit"] >= 1.0
+    assert info["used"] is False
