@@ -73,6 +73,7 @@ from shaker_env.io import (
     atomic_write_csv,
     atomic_write_json,
     read_csv,
+    seal,
 )
 from shaker_env.metrics import best_offset_n, evaluate, scalar_metrics
 from shaker_env.model import ShakerModel
@@ -372,8 +373,9 @@ def _write_play(run: LabRun, k: int, level: float, drive_full_v: np.ndarray, for
     info = dict(info, play=k, level=float(level), n_samples=int(drive.size), fs_hz=run.fs_hz,
                 peak_voltage_v=float(np.max(np.abs(drive))), predicted_peak_displacement_m=predicted_peak,
                 stroke_limit_m=run.stroke_limit_m(), check=check.to_dict(),
-                drive_sha256=hashlib.sha256((d / "drive.csv").read_bytes()).hexdigest())
-    atomic_write_json(d / "play.json", info)  # last: a play exists once its play.json does
+                drive_sha256=hashlib.sha256((d / "drive.csv").read_bytes()).hexdigest(),
+                predicted_sha256=hashlib.sha256((d / "predicted.csv").read_bytes()).hexdigest())
+    atomic_write_json(d / "play.json", seal(info))  # last: a play exists once its play.json does
     return info
 
 
@@ -473,8 +475,6 @@ def next_play(run_dir: str | Path, measured: str | Path, overrides: list[str] | 
                            f"(interrupted?): run `lab next` again with {last['measured'].get('file')}")
         if len(history) >= MAX_PLAYS:
             raise LabError(f"{run.lab_dir}: {MAX_PLAYS} plays is the most one run keeps")
-        if run.limits is None:  # a lab folder from before the limits were frozen: freeze them now
-            _freeze(run)
         return _step(run, history, measured)
 
 
@@ -484,6 +484,7 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     info = history[-1]
     d = run.play_dir(k)
     level = float(info["level"])
+    _check_unchanged(d, info)
     drive = read_drive(d / "drive.csv")
     n = drive.size
     pred = read_csv(d / "predicted.csv")
@@ -492,6 +493,7 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
         raise LabError(f"{measured_path}: no such file (the DAQ recording of play {k})")
     src = str(measured_path)
     s = run.settings
+    _refuse_files_in_the_way(d)
     _refuse_own_file(run, measured_path, history)
 
     # 1: read and align
@@ -576,7 +578,9 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     metrics["next_s"] = time.perf_counter() - t_start  # the whole step but its writing: refit, network, optimum too
 
     # 7: write: this play's measurement first, then the next play (its play.json last)
-    atomic_write_bytes(d / f"daq{measured_path.suffix or '.csv'}", meas.raw)
+    copy = _copy_name(d, measured_path.suffix or ".csv", meas.raw)
+    metrics["copy"] = copy.name
+    atomic_write_bytes(copy, meas.raw)
     cols = {"t_s": np.arange(horizon) / run.fs_hz, "force_n": meas.force_n}
     cols["displacement_m" if disp_meas is not None else "estimated_displacement_m"] = (
         disp_meas if disp_meas is not None else disp_full * level)
@@ -588,8 +592,8 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
                                                   "model_only_voltage_v": network_drives[1]})
     from ilc_trainer.outputs import play_verdict  # the two verdicts, worded as every method's
 
-    atomic_write_json(d / "measured.json", dict(metrics, refit=refit_info, network=network_info,
-                                                verdict=play_verdict(metrics, run.run_dir)))
+    atomic_write_json(d / "measured.json", seal(dict(metrics, refit=refit_info, network=network_info,
+                                                     verdict=play_verdict(metrics, run.run_dir))))
     nxt = _write_play(run, k + 1, new_level, corr_step.drive_v, corr_step.force_n, corr_step.displacement_m,
                       {"source": f"correction of play {k}", "model": "refit" if refit_info.get("used") else "nominal",
                        "reasons": reasons, "qp_status": corr_step.status, "gain": gain_step}, model,
@@ -619,6 +623,53 @@ def _refuse_own_file(run: LabRun, path: Path, history: list[dict[str, Any]]) -> 
                                   or hashlib.sha256(own.read_bytes()).hexdigest() == digest):
                 raise LabError(f"{path}: this is {own.relative_to(run.run_dir)}, a file the loop wrote, not a "
                                f"recording: hand in the DAQ's recording of play {history[-1]['play']}")
+
+
+def _check_unchanged(d: Path, info: dict[str, Any]) -> None:
+    """Refuse where the play's drive or prediction is not the file the loop wrote (``play.json``'s hashes):
+    the measurement is judged against them and the next drive corrected from them."""
+    for name, key in (("drive.csv", "drive_sha256"), ("predicted.csv", "predicted_sha256")):
+        if key not in info:  # a play written before the loop kept that hash
+            continue
+        path = d / name
+        if not path.is_file():
+            raise LabError(f"{path}: missing; the loop wrote it with the play and needs it to take its response: "
+                           "restore it")
+        if hashlib.sha256(path.read_bytes()).hexdigest() != info[key]:
+            raise LabError(f"{path}: changed since the loop wrote it ({key} in play.json differs): the play must be "
+                           "the loop's drive and prediction; restore the file (`export --play` writes variants "
+                           "elsewhere)")
+
+
+#: the aligned measurement's columns as the loop writes them (``measured.csv``)
+MEASURED_COLUMNS = (("t_s", "force_n", "displacement_m"), ("t_s", "force_n", "estimated_displacement_m"))
+
+
+def _refuse_files_in_the_way(d: Path) -> None:
+    """Refuse where a file the loop is about to write in play folder ``d`` is there and not the loop's.
+
+    ``measured.csv`` left by a step cut short has the loop's columns and is written again; any other file
+    of that name (a recording saved there) would be lost.
+    """
+    path = d / "measured.csv"
+    if path.is_file() and not (d / "measured.json").is_file():
+        try:
+            columns = tuple(read_csv(path))
+        except (OSError, ValueError):
+            columns = ()
+        if columns not in MEASURED_COLUMNS:
+            raise LabError(f"{path}: this file is not the loop's (it writes the aligned measurement under this "
+                           "name): move it out of the play folder and hand it in from there")
+
+
+def _copy_name(d: Path, suffix: str, raw: bytes) -> Path:
+    """Where the loop keeps its copy of the recording in play folder ``d``: ``daq.csv``, or ``daq_2.csv``, ...
+    where a different file (the lab's own) already has that name; the same bytes are the same copy."""
+    for i in range(1, 1000):
+        path = d / (f"daq{suffix}" if i == 1 else f"daq_{i}{suffix}")
+        if not path.exists() or (path.is_file() and path.read_bytes() == raw):
+            return path
+    raise LabError(f"{d}: no free name for the copy of the recording")
 
 
 def _check(run: LabRun, k: int, src: str, meas: MeasuredPlay, pred: dict[str, np.ndarray], n: int,
@@ -708,7 +759,16 @@ def _next_level(run: LabRun, k: int, level: float, disp_full: np.ndarray, pred_e
 
 def _measured_force(run: LabRun, k: int) -> np.ndarray:
     """Play ``k``'s measured force as the loop took it (its ``measured.csv``), N."""
-    return np.asarray(read_csv(run.play_dir(k) / "measured.csv")["force_n"])
+    path = run.play_dir(k) / "measured.csv"
+    try:
+        force = np.asarray(read_csv(path)["force_n"], dtype=float)
+    except (OSError, ValueError, KeyError) as exc:
+        raise LabError(f"{path}: play {k}'s measurement as the loop took it cannot be read ({exc}): restore the "
+                       "file as written") from None
+    if force.ndim != 1 or force.size < 2 or not np.all(np.isfinite(force)):
+        raise LabError(f"{path}: expected a column force_n of finite samples (play {k}'s measurement as the loop "
+                       "took it): restore the file as written")
+    return force
 
 
 def _convergence(run: LabRun, history: list[dict[str, Any]], metrics: dict[str, Any],

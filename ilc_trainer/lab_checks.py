@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from shaker_env.daq import unit_hint
-from shaker_env.io import atomic_write_json
+from shaker_env.io import atomic_write_json, seal, seal_broken
 from shaker_env.model import ShakerModel
 from shaker_env.params import ShakerParams
 
@@ -101,7 +101,7 @@ def limits_document(params: ShakerParams, reference_sha256: str, v_max_v: float,
 
 def write_limits(lab_dir: Path, doc: dict[str, Any]) -> None:
     """``lab/limits.json`` (written once, by ``lab init``)."""
-    atomic_write_json(lab_dir / LIMITS_NAME, doc)
+    atomic_write_json(lab_dir / LIMITS_NAME, seal(doc))
 
 
 def read_limits(lab_dir: Path) -> dict[str, Any] | None:
@@ -115,6 +115,25 @@ def read_limits(lab_dir: Path) -> dict[str, Any] | None:
         raise LabError(f"{path}: cannot be read ({exc}); the lab's limits are unknown, nothing is played") from None
     if not isinstance(doc, dict) or "v_max_v" not in doc or "stroke_limit_m" not in doc:
         raise LabError(f"{path}: not a limits file of this project")
+    if seal_broken(doc):
+        raise LabError(f"{path}: edited since lab init froze it (its digest no longer matches): the lab's limits "
+                       "are what lab init froze; restore the file, or start a new lab folder for other limits")
+    positive = ("v_max_v", "stroke_limit_m", "max_refit_pct")
+
+    def real(value: Any) -> bool:
+        return isinstance(value, (int, float)) and not isinstance(value, bool) and bool(np.isfinite(value))
+
+    bad = [key for key in positive if not (real(doc.get(key)) and doc[key] > 0)]
+    if not (real(doc.get("max_refit_latency_s")) and doc["max_refit_latency_s"] >= 0):
+        bad.append("max_refit_latency_s")
+    if not isinstance(doc.get("reference_sha256"), str):
+        bad.append("reference_sha256")
+    shaker = doc.get("shaker")
+    if not (isinstance(shaker, dict) and shaker and all(real(v) for v in shaker.values())):
+        bad.append("shaker")
+    if bad:
+        raise LabError(f"{path}: {', '.join(bad)} missing or not what lab init writes: the lab's limits are "
+                       "unknown, nothing is played; restore the file as written")
     return doc
 
 

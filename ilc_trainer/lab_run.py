@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -14,7 +15,7 @@ import numpy as np
 from ilc_trainer import lab_checks as checks
 from ilc_trainer.config import Config, LabConfig, load_config
 from ilc_trainer.lab_checks import LabError
-from shaker_env.io import read_csv, samples_sha256
+from shaker_env.io import read_csv, samples_sha256, seal_broken
 from shaker_env.limits import runout_samples, voltage_limit_v
 from shaker_env.model import ShakerModel
 
@@ -114,6 +115,10 @@ def open_run(run_dir: str | Path, overrides: list[str] | tuple[str, ...] = (), v
     v_max = voltage_limit_v(model, config.lab.v_max, "lab.v_max")
     run = LabRun(run_dir, config, config.lab, reference.force_n, offset, model, v_max, runout_samples(model))
     run.limits = checks.read_limits(run.lab_dir)
+    if run.limits is None and (run.play_dir(1) / "play.json").is_file():
+        # freezing them now would take today's config.yaml, edited or not, for what lab init froze
+        raise LabError(f"{run.lab_dir / checks.LIMITS_NAME}: missing, but the lab has plays: the limits frozen at "
+                       "lab init are unknown; restore the file (nothing is played or exported without it)")
     if run.limits is not None and (run.play_dir(1) / "play.json").is_file():  # before play 1, init freezes anew
         checks.check_frozen(run.limits, model.params, run.reference_sha256(), lambda: _same_reference(run))
         run.v_max_v = min(v_max, float(run.limits["v_max_v"]))
@@ -151,18 +156,46 @@ def _read_json(path: Path) -> dict[str, Any]:
     return data
 
 
+def _read_sealed(path: Path, required: dict[str, Any]) -> dict[str, Any]:
+    """A play's ``play.json`` or ``measured.json``: unedited (where it carries a digest) and with ``required``
+    fields of the right kind (``required``: name -> a check returning whether the value is valid)."""
+    doc = _read_json(path)
+    if seal_broken(doc):
+        raise LabError(f"{path}: edited since the loop wrote it (its digest no longer matches): the loop decides "
+                       "levels and corrections from it; restore the file as written")
+    for name, valid in required.items():
+        value = doc.get(name)
+        if not valid(value):
+            raise LabError(f"{path}: field {name!r} is {'missing' if name not in doc else repr(value)}, which no "
+                           "play of the loop writes: restore the file as written")
+    return doc
+
+
+def _real(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+_PLAY_FIELDS: dict[str, Any] = {"level": lambda v: _real(v) and 0 < v <= 1,
+                                "drive_sha256": lambda v: isinstance(v, str)}
+_MEASURED_FIELDS: dict[str, Any] = {"rmse_full_level_n": _real, "level": lambda v: _real(v) and 0 < v <= 1,
+                                    "sha256": lambda v: isinstance(v, str)}
+
+
 def plays(run: LabRun) -> list[dict[str, Any]]:
-    """The plays so far, each its ``play.json`` (plus ``measured`` metrics once its response was taken)."""
+    """The plays so far, each its ``play.json`` (plus ``measured`` metrics once its response was taken).
+
+    Each file is checked on reading (unedited, its fields there): the loop never acts on a play it did not write.
+    """
     out = []
     k = 1
     while run.play_dir(k).is_dir():
         info_path = run.play_dir(k) / "play.json"
         if not info_path.is_file():
             break
-        info = _read_json(info_path)
+        info = _read_sealed(info_path, {"play": lambda v, k=k: v == k and not isinstance(v, bool), **_PLAY_FIELDS})
         measured = run.play_dir(k) / "measured.json"
         if measured.is_file():
-            info["measured"] = _read_json(measured)
+            info["measured"] = _read_sealed(measured, _MEASURED_FIELDS)
         out.append(info)
         k += 1
     return out

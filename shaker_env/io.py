@@ -52,19 +52,42 @@ def atomic_write_text(path: str | Path, text: str) -> None:
     atomic_write_bytes(path, text.encode("utf-8"))
 
 
+def json_default(o: Any) -> Any:
+    """``json.dumps``'s ``default``: numpy scalars and arrays, and paths, as JSON values."""
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+#: the key of the digest a sealed JSON document carries over the rest of its content
+SEAL_KEY = "digest"
+
+
+def _digest(doc: dict[str, Any]) -> str:
+    body = {key: value for key, value in doc.items() if key != SEAL_KEY}
+    return hashlib.sha256(json.dumps(body, sort_keys=True, default=json_default).encode()).hexdigest()
+
+
+def seal(doc: dict[str, Any]) -> dict[str, Any]:
+    """``doc`` as JSON reads it back, with a digest of its content (:data:`SEAL_KEY`), so that an edit made
+    to the written file is found on reading (:func:`seal_broken`): a guard against slips, not against intent."""
+    out = json.loads(json.dumps({k: v for k, v in doc.items() if k != SEAL_KEY}, default=json_default))
+    out[SEAL_KEY] = _digest(out)
+    return out
+
+
+def seal_broken(doc: dict[str, Any]) -> bool:
+    """Whether a document read back was :func:`seal`-ed and edited since (one without a digest is not)."""
+    return SEAL_KEY in doc and doc[SEAL_KEY] != _digest(doc)
+
+
 def atomic_write_json(path: str | Path, obj: Any) -> None:
     """Write ``obj`` as indented JSON atomically (numpy scalars and arrays converted)."""
-
-    def default(o: Any) -> Any:
-        if isinstance(o, np.generic):
-            return o.item()
-        if isinstance(o, np.ndarray):
-            return o.tolist()
-        if isinstance(o, Path):
-            return str(o)
-        raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-
-    atomic_write_text(path, json.dumps(obj, indent=2, default=default) + "\n")
+    atomic_write_text(path, json.dumps(obj, indent=2, default=json_default) + "\n")
 
 
 def atomic_write_csv(path: str | Path, columns: dict[str, Sequence[float] | np.ndarray], fmt: str = "%.9g") -> None:

@@ -399,7 +399,8 @@ def test_lab_status_redraws_the_figure_and_recording_only_when_stale(run_dir, mo
     data = yaml.safe_load(cfg.read_text())
     data["output"].update(figures=True, rerun="save")
     cfg.write_text(yaml.safe_dump(data))
-    (run_dir / "lab" / "play01" / "measured.json").write_text("{}")  # a measured play: the figure is due
+    # a measured play (the fields every measured.json has, but no rmse_n): the recording is due
+    (run_dir / "lab" / "play01" / "measured.json").write_text('{"rmse_full_level_n": 9.0, "level": 0.5, "sha256": "0"}')
     lab.status(run_dir)
     assert drawn == ["rrd"]  # no row has an RMSE yet, so no figure; the recording was missing
     for name in ("rmse_per_play.png", "lab.rrd"):

@@ -447,3 +447,77 @@ def test_a_refit_no_better_than_predicting_no_force_is_not_used(started):
     info = lab.refit(run, [(drive, inverted)], run.model.params)
     assert info["nrmse_model"] > 1.5 and info["nrmse_fit"] >= 1.0
     assert info["used"] is False
+
+
+def test_a_lab_file_in_the_play_folder_is_never_overwritten(started, tmp_path):
+    """The DAQ saved its (refused) recording as play01/daq.csv, the name of the loop's copy: the corrected
+    recording handed in next is copied beside it, and a recording saved as measured.csv is refused."""
+    run_dir, plant = started
+    meas = plant.play(drive_of(run_dir, 1))
+    play = run_dir / "lab" / "play01"
+    theirs = daq(play / "daq.csv", meas, acceleration_m_s2=meas.force_n / 31.2 / G)
+    before = theirs.read_bytes()
+    saved = daq(play / "measured.csv", meas)
+    refused(run_dir, saved, "not the loop's")
+    saved.rename(tmp_path / "good.csv")
+    res = lab.next_play(run_dir, tmp_path / "good.csv")
+    assert theirs.read_bytes() == before
+    assert res["measured"]["copy"] == "daq_2.csv"
+    assert (play / "daq_2.csv").read_bytes() == (tmp_path / "good.csv").read_bytes()
+
+
+def _edit_json(path, **changes):
+    doc = json.loads(path.read_text())
+    doc.update(changes)
+    path.write_text(json.dumps(doc))
+
+
+def _edit_lab(run_dir, what):
+    lab_dir = run_dir / "lab"
+    if what == "play.json level":  # the loop would take a 29 % play for a full-level one and plan from it
+        _edit_json(lab_dir / "play01" / "play.json", level=1.0)
+    elif what == "play.json a list":
+        (lab_dir / "play01" / "play.json").write_text("[1, 2]")
+    elif what == "drive.csv scaled":
+        path = lab_dir / "play01" / "drive.csv"
+        v = drive_of(run_dir, 1)
+        atomic_write_csv(path, {"t_s": np.arange(v.size) / 1000.0, "voltage_v": 3 * v})
+    elif what == "predicted.csv deleted":
+        (lab_dir / "play01" / "predicted.csv").unlink()
+    elif what == "limits.json loosened":
+        _edit_json(lab_dir / "limits.json", stroke_limit_m=0.3)
+    elif what == "limits.json shaker null":
+        doc = json.loads((lab_dir / "limits.json").read_text())
+        doc.pop("digest")  # a file from before the digest, damaged
+        (lab_dir / "limits.json").write_text(json.dumps(dict(doc, shaker=None)))
+    elif what == "limits.json deleted":
+        (lab_dir / "limits.json").unlink()
+
+
+@pytest.mark.parametrize("what, needle", [
+    ("play.json level", "edited since the loop wrote it"),
+    ("play.json a list", "expected a JSON object"),
+    ("drive.csv scaled", "changed since the loop wrote it"),
+    ("predicted.csv deleted", "missing"),
+    ("limits.json loosened", "edited since lab init froze it"),
+    ("limits.json shaker null", "shaker missing or not what lab init writes"),
+    ("limits.json deleted", "limits frozen at lab init are unknown"),
+])
+def test_an_edited_or_damaged_lab_file_is_named_and_nothing_is_played(started, tmp_path, what, needle):
+    """The loop acts only on the files it wrote: a hand edit between steps is one line naming the file."""
+    run_dir, plant = started
+    path = daq(tmp_path / "p1.csv", plant.play(drive_of(run_dir, 1)))
+    _edit_lab(run_dir, what)
+    before = lab_files(run_dir)
+    with pytest.raises(lab.LabError) as err:
+        lab.next_play(run_dir, path)
+    assert needle in str(err.value) and "\n" not in str(err.value), str(err.value)
+    assert str(run_dir / "lab") in str(err.value)
+    assert lab_files(run_dir) == before
+
+
+def test_an_earlier_plays_damaged_measurement_is_named(started, tmp_path):
+    run_dir, plant = started
+    lab.next_play(run_dir, daq(tmp_path / "p1.csv", plant.play(drive_of(run_dir, 1))))
+    (run_dir / "lab" / "play01" / "measured.csv").write_text("t_s,other\n0,1\n1,2\n")
+    refused(run_dir, daq(tmp_path / "p2.csv", plant.play(drive_of(run_dir, 2))), "play 1's measurement as the loop took it")
