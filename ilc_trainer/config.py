@@ -405,6 +405,11 @@ class LabConfig(_Section):
                                  description="the plausibility region: the refit may move each of K_A, omega_A, xi_A, "
                                              "eps at most this far from the run's shaker, %; a measurement implying "
                                              "more is refused, and every play is checked on the region's corners")
+    sensor_tolerance: float = Field(0.1, ge=0, lt=0.5, allow_inf_nan=False,
+                                    description="sensitivity error of the force (acceleration) and displacement "
+                                    "sensors the stroke is kept under: the two must agree within it, and without a "
+                                    "displacement sensor the displacement estimated from the force is taken "
+                                    "1 / (1 - this) times larger")
     max_refit_latency_s: float = Field(0.01, ge=0, le=0.05, allow_inf_nan=False,
                                        description="the refit may move the latency at most this far, s")
     abort_force_factor: float = Field(2.0, gt=1, allow_inf_nan=False,

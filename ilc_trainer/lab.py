@@ -13,9 +13,10 @@ One ``lab next``, top to bottom (:func:`next_play`):
 1. read the DAQ file of the last play (:mod:`shaker_env.daq`: any dialect, units and the ``daq:`` block;
    time plus acceleration or force, optionally displacement and the drive's loopback) and place it on the
    drive's time grid (``lab.align``, :mod:`ilc_trainer.lab_align`; resampled);
-2. check it (:mod:`ilc_trainer.lab_checks`, each refusal one line): the rate, live and
-   unclipped channels, correlated with the prediction (not inverted), no lag beyond the bound, no units
-   factor, the recording of this play and not an earlier one's, no abort rule hit;
+2. check it (:mod:`ilc_trainer.lab_checks`, each refusal one line): not a file the loop wrote, the play's
+   own files unedited, the rate, live and unclipped channels, correlated with the prediction (sign and
+   lag judged within the lag bound), no units factor, the recording of this play and not an earlier
+   one's, no abort rule hit, displacement and force agreeing within ``lab.sensor_tolerance``;
 3. score the play against the reference at its level (RMSE, r, e, c, OPR, peak displacement, lag);
 4. refit the model (parameters and latency) from the latest plays within the plausibility region frozen at
    ``lab init`` (a play only a shaker outside it explains is refused) and keep whichever predicts them better;
@@ -279,6 +280,17 @@ def _nrmse(model: ShakerModel, history: list[tuple[np.ndarray, np.ndarray]]) -> 
 
 
 # -- step 5: correct ----------------------------------------------------------------------------
+def _highpassed(x: np.ndarray, fs_hz: float, integrate: bool = False) -> np.ndarray:
+    """``x`` above :data:`DISPLACEMENT_HIGHPASS_HZ` (4th-order roll-off below), integrated twice with ``integrate``."""
+    n = x.size
+    freqs = np.fft.rfftfreq(n, 1.0 / fs_hz)
+    f = np.maximum(freqs, 1e-12)
+    gain = np.where(freqs > 0, 1.0 / (1.0 + (DISPLACEMENT_HIGHPASS_HZ / f) ** 4), 0.0)
+    if integrate:
+        gain = gain * -1.0 / (2 * np.pi * f) ** 2
+    return np.fft.irfft(np.fft.rfft(x) * gain, n)
+
+
 def estimate_displacement(model: ShakerModel, drive_v: np.ndarray, force_n: np.ndarray) -> np.ndarray:
     """Displacement without a sensor: the model's, corrected by the double integral of the force error over m.
 
@@ -287,13 +299,14 @@ def estimate_displacement(model: ShakerModel, drive_v: np.ndarray, force_n: np.n
     """
     sim = model.simulate(drive_v)
     err = (force_n - sim.force_n) / model.params.moving_mass_kg
-    n = err.size
-    freqs = np.fft.rfftfreq(n, 1.0 / model.fs_hz)
-    spec = np.fft.rfft(err)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        gain = np.where(freqs > 0, -1.0 / (2 * np.pi * np.maximum(freqs, 1e-12)) ** 2, 0.0)
-    gain *= 1.0 / (1.0 + (DISPLACEMENT_HIGHPASS_HZ / np.maximum(freqs, 1e-12)) ** 4)
-    return sim.displacement_m + np.fft.irfft(spec * gain, n)
+    return sim.displacement_m + _highpassed(err, model.fs_hz, integrate=True)
+
+
+def sensor_gain(force_n: np.ndarray, displacement_m: np.ndarray, moving_mass_kg: float, fs_hz: float) -> float:
+    """The measured displacement over the force's double integral (force / moving mass), above
+    :data:`DISPLACEMENT_HIGHPASS_HZ` (least squares): 1 where both sensors are right."""
+    from_force = _highpassed(force_n / moving_mass_kg, fs_hz, integrate=True)
+    return ls_gain(_highpassed(displacement_m - displacement_m.mean(), fs_hz), from_force)
 
 
 @dataclass
@@ -519,6 +532,9 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     rmse_series = [float(h["measured"]["rmse_full_level_n"]) for h in history[:-1] if "measured" in h]
     checks.check_abort(src, meas.force_n, level * run.target_n, s.abort_force_factor,
                        [*rmse_series, metrics["rmse_full_level_n"]], s.abort_rmse_growth)
+    if disp_meas is not None:  # after the abort rules: an impact is named as one, not as a sensor fault
+        metrics["sensor_gain"] = sensor_gain(meas.force_n, disp_meas, run.model.params.moving_mass_kg, run.fs_hz)
+        checks.check_sensors_agree(src, metrics["sensor_gain"], run.sensor_tolerance)
     t_checks = time.perf_counter()
 
     # 4: refit from the latest plays (older ones were taken at other levels and add little), starting from
@@ -557,9 +573,11 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     drive_full = drive / level
     force_full = meas.force_n / level
     if disp_meas is not None:
-        disp_full = disp_meas / level
+        disp_full = estimate_full = disp_meas / level
     else:
-        disp_full = estimate_displacement(model, _padded(drive_full, horizon), force_full)
+        # the estimate inherits the force sensor's sensitivity: planned as if it read up to the tolerance low
+        estimate_full = estimate_displacement(model, _padded(drive_full, horizon), force_full)
+        disp_full = estimate_full / (1.0 - run.sensor_tolerance)
     # The gain: halved (down to lab.min_gain) once a play no longer improves the measured error by 5 %.
     gain_step = float(info.get("gain", s.learning_gain))
     prev = history[-2].get("measured") if len(history) > 1 else None
@@ -569,7 +587,7 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     t_qp = time.perf_counter() - t_qp0
 
     # 6: the next level, then the shared check on the model and the corners (lowering it where needed)
-    new_level, reasons = _next_level(run, k, level, disp_full, pred_err)
+    new_level, reasons = _next_level(run, k, level, estimate_full, pred_err)
     next_check = run.check_drive(model, corr_step.drive_v, new_level, drive_full, disp_full)
     new_level = _lowered(run, next_check, new_level, reasons)
     metrics.update(_convergence(run, history, metrics, model))
@@ -583,7 +601,7 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     atomic_write_bytes(copy, meas.raw)
     cols = {"t_s": np.arange(horizon) / run.fs_hz, "force_n": meas.force_n}
     cols["displacement_m" if disp_meas is not None else "estimated_displacement_m"] = (
-        disp_meas if disp_meas is not None else disp_full * level)
+        disp_meas if disp_meas is not None else estimate_full * level)
     atomic_write_csv(d / "measured.csv", cols)
     _write_play_run(run, k, level, drive, meas.force_n[:n], cols[list(cols)[-1]][:n], metrics)
     if network_drives is not None:

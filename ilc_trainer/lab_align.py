@@ -131,7 +131,8 @@ def drive_start_s(mode: str, t_s: np.ndarray, fs_hz: float, *, drive_v: np.ndarr
                  f"({(shift_inv - 1) / fs_hz:+.3f} s)")
         if corr_inv > corr + SIGN_MARGIN:
             raise AlignmentError(f"the force matches the prediction inverted better than as recorded ({found}): "
-                                 "check the sensor's sign or its wiring")
+                                 "an inverted sensor (check its sign or its wiring), or a shaker far from the "
+                                 "model; a recorded loopback (voltage_v, lab.align: loopback) tells them apart")
         raise AlignmentError(f"the force matches the prediction inverted about as well as recorded ({found}): "
                              "its start and sign cannot be told from the force: record the drive's loopback "
                              "(a voltage_v column, lab.align: loopback) or start the recording with the drive "

@@ -15,6 +15,7 @@ check                      refuses
 :func:`check_units`        a channel whose gain against the prediction is a units factor (g, k, m) or inverted
 :func:`check_right_play`   the recording of an earlier play (judged by gain and shape against its measurement)
 :func:`check_amplitude`    a force more than 3 x either way of the prediction
+:func:`check_sensors_agree` a displacement that is not the force's double integral (a wrong sensitivity)
 :func:`check_refit`        a refit outside the plausibility region (``lab.max_refit_pct``,
                            ``lab.max_refit_latency_s``) around the run's shaker
 :func:`check_abort`        a force beyond ``lab.abort_force_factor`` x the reference's peak; an RMSE that grew
@@ -43,7 +44,8 @@ from shaker_env.params import ShakerParams
 #: sections ``lab init|next --set`` may change (the limits, the reference and the methods are the run's)
 SET_SECTIONS: tuple[str, ...] = ("lab", "output", "daq")
 #: ``lab.*`` keys frozen at ``lab init`` (``lab/limits.json``); ``lab next --set`` refuses them
-FROZEN_LAB_KEYS: tuple[str, ...] = ("v_max", "stroke_margin_m", "max_refit_pct", "max_refit_latency_s")
+FROZEN_LAB_KEYS: tuple[str, ...] = ("v_max", "stroke_margin_m", "max_refit_pct", "max_refit_latency_s",
+                                     "sensor_tolerance")
 LIMITS_NAME = "limits.json"
 #: a channel with at most this many distinct values is dead or quantised beyond use
 MIN_LEVELS = 8
@@ -96,7 +98,8 @@ def limits_document(params: ShakerParams, reference_sha256: str, v_max_v: float,
             "amplifier_max_v": params.amplifier_max_v, "stroke_m": params.stroke_m,
             "stroke_margin_m": float(settings.stroke_margin_m), "stroke_limit_m": float(stroke_limit_m),
             "max_refit_pct": float(settings.max_refit_pct),
-            "max_refit_latency_s": float(settings.max_refit_latency_s)}
+            "max_refit_latency_s": float(settings.max_refit_latency_s),
+            "sensor_tolerance": float(settings.sensor_tolerance)}
 
 
 def write_limits(lab_dir: Path, doc: dict[str, Any]) -> None:
@@ -263,6 +266,16 @@ def check_right_play(source: str, k: int, measured_n: np.ndarray, predicted_n: n
             raise LabError(f"{source}: this looks like the recording of play {j}, not play {k}: it differs from "
                            f"play {j}'s measurement by {e_j:.3g} N RMS and from play {k}'s prediction by {e_k:.3g} N; "
                            f"play play{k:02d}/drive.csv and hand in its recording")
+
+
+def check_sensors_agree(source: str, gain: float, tolerance: float) -> None:
+    """Refuse a displacement that disagrees with the force's double integral (``gain``: displacement over it,
+    in the band both measure) by more than ``tolerance``: one of the two sensitivities is wrong, and the
+    stroke would be planned from the wrong one."""
+    if not abs(gain - 1.0) <= tolerance:
+        raise LabError(f"{source}: displacement_m is {gain:.3g} x the motion the force (moving mass x acceleration) "
+                       f"gives above 0.3 Hz, beyond lab.sensor_tolerance {tolerance:g}: the displacement or the "
+                       "acceleration sensor's sensitivity is wrong; check both (daq.sensitivity) before playing again")
 
 
 # -- the refit ---------------------------------------------------------------------------------

@@ -72,6 +72,13 @@ class LabRun:
         stroke = self.model.params.stroke_m
         return min(stroke - self.settings.stroke_margin_m, MAX_STROKE_SHARE * stroke)
 
+    @property
+    def sensor_tolerance(self) -> float:
+        """``lab.sensor_tolerance`` as frozen at ``lab init`` (a lab folder frozen before it: the setting)."""
+        if self.limits is not None and "sensor_tolerance" in self.limits:
+            return float(self.limits["sensor_tolerance"])
+        return float(self.settings.sensor_tolerance)
+
     def corners(self) -> list[ShakerModel]:
         """The models every play is checked on besides the loop's own: the corners of the plausibility region
         around the run's shaker (``lab.max_refit_pct``) and of the offline drive's robust region."""

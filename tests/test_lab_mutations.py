@@ -47,12 +47,13 @@ def test_a_confirmed_measurement_raises_the_level(run_dir, tmp_path):
 
 @pytest.mark.parametrize("gain", [1.55, 0.45])
 def test_a_measurement_that_does_not_confirm_the_prediction_never_raises_the_level(run_dir, tmp_path, gain):
-    """The force is 55 % larger (or smaller) than predicted, correlation 1, displacement as predicted:
-    the loop must not trust the model with more level."""
+    """The force and the displacement are 55 % larger (or smaller) than predicted, correlation 1: the loop
+    must not trust the model with more level."""
     level, meas = _first_play(run_dir)
     settings = lab.open_run(run_dir).settings
     cols = meas.columns()
     cols["force_n"] = gain * cols["force_n"]
+    cols["displacement_m"] = gain * cols["displacement_m"]  # one shaker: alone, the sensors would disagree
     path = tmp_path / "daq.csv"
     atomic_write_csv(path, cols)
     res = lab.next_play(run_dir, path)

@@ -521,3 +521,32 @@ def test_an_earlier_plays_damaged_measurement_is_named(started, tmp_path):
     lab.next_play(run_dir, daq(tmp_path / "p1.csv", plant.play(drive_of(run_dir, 1))))
     (run_dir / "lab" / "play01" / "measured.csv").write_text("t_s,other\n0,1\n1,2\n")
     refused(run_dir, daq(tmp_path / "p2.csv", plant.play(drive_of(run_dir, 2))), "play 1's measurement as the loop took it")
+
+
+# -- a sensitivity a little off (not a units factor) -------------------------------------------------
+def test_a_displacement_sensor_that_disagrees_with_the_force_is_refused(started, tmp_path):
+    """A wrong LVDT sensitivity (0.7 x): the stroke would be planned from a displacement 30 % low."""
+    run_dir, plant = started
+    meas = plant.play(drive_of(run_dir, 1))
+    refused(run_dir, daq(tmp_path / "x07.csv", meas, displacement_m=0.7 * meas.displacement_m),
+            "lab.sensor_tolerance")
+
+
+def test_honest_sensors_agree(started, tmp_path):
+    run_dir, plant = started
+    res = lab.next_play(run_dir, daq(tmp_path / "ok.csv", plant.play(drive_of(run_dir, 1))))
+    assert res["measured"]["sensor_gain"] == pytest.approx(1.0, abs=0.02)
+
+
+def test_an_accelerometer_reading_10_percent_low_without_a_displacement_sensor_keeps_the_stroke(run_dir, tmp_path):
+    """The displacement estimated from the force inherits its sensitivity: 0.9 x made the loop hand out a
+    full-level drive that reached 8.4 cm on the plant it measured. Within lab.sensor_tolerance it holds."""
+    lab.init(run_dir)
+    plant = plant_for(run_dir, mismatch_pct=8, seed=3, noise_force_n=1.0, displacement_sensor=False)
+    stroke = lab.open_run(run_dir).model.params.stroke_m
+    for k in range(1, 4):
+        meas = plant.play(drive_of(run_dir, k))
+        lab.next_play(run_dir, daq(tmp_path / f"p{k}.csv", meas, acceleration_m_s2=0.9 * meas.force_n / 31.2))
+        peak = float(np.max(np.abs(plant.response(drive_of(run_dir, k + 1)).displacement_m)))
+        assert peak <= stroke, (k + 1, peak)
+    assert json.loads((run_dir / "lab" / "play04" / "play.json").read_text())["level"] > 0.9
