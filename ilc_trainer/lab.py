@@ -155,7 +155,8 @@ def read_measured(path: Path, fs_hz: float, n_drive: int, n_total: int, moving_m
                        f"acceleration_m_s2 or force_n (optionally displacement_m, voltage_v; units in brackets, e.g. "
                        f"'Acc [g]'), got {', '.join(map(str, found))}")
     t = rec["t_s"]
-    force = rec[force_col] * (moving_mass_kg if force_col == "acceleration_m_s2" else 1.0)
+    with np.errstate(over="ignore"):  # an overflow is an infinite value, named below
+        force = rec[force_col] * (moving_mass_kg if force_col == "acceleration_m_s2" else 1.0)
     disp = rec["displacement_m"] if "displacement_m" in rec else None
     loop = rec["voltage_v"] if "voltage_v" in rec else None
     for values in (force, disp, loop):

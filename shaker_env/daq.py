@@ -48,6 +48,7 @@ from __future__ import annotations
 import io
 import math
 import re
+import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -551,14 +552,21 @@ def _read_text(path: Path, spec: DaqSpec, progress: bool = False, progress_min_r
 
     with bar(n_lines, f"reading {path.name}", unit="line", enabled=progress and n_lines >= progress_min_rows) as b:
         try:
-            data = np.loadtxt(_CountingReader(body, b), delimiter=delim, usecols=usecols, comments="#", ndmin=2,
-                              dtype=float, encoding="latin-1")
+            with warnings.catch_warnings():  # an empty body is named below, not warned about
+                warnings.simplefilter("ignore", UserWarning)
+                data = np.loadtxt(_CountingReader(body, b), delimiter=delim, usecols=usecols, comments="#",
+                                  ndmin=2, dtype=float, encoding="latin-1")
         except ValueError:
             data = None
+    # numpy reads only the used columns: a row with more cells than the header (a shifted row) is found
+    # by the delimiter count, then named by a scan (comment lines may hold delimiters too)
+    ragged = data is not None and body.count(delim.encode("latin-1")) != (len(headers) - 1) * data.shape[0]
     del body
     if data is None or data.shape[0] == 0:
         _explain_rows(path, header_line, delim, decimal, headers, cols)
         raise DaqFileError(path, "no data rows after the header", header_line)
+    if ragged:
+        _refuse_extra_cells(path, header_line, delim, headers)
     desc = {"format": "tsv" if delim == "\t" else "csv", "delimiter": delim, "decimal": decimal,
             "header_line": header_line}
     return _assemble(path, {c.canonical: data[:, k] for k, c in enumerate(cols)}, cols, ignored, desc, line_of,
@@ -572,6 +580,16 @@ def _data_lines(path: Path, header_line: int) -> Iterator[tuple[int, str]]:
             s = line.strip()
             if lineno > header_line and s and not s.startswith("#"):
                 yield lineno, s
+
+
+def _refuse_extra_cells(path: Path, header_line: int, delim: str, headers: list[str]) -> None:
+    """Raise naming the first row with a non-empty cell beyond the header's columns (error path only)."""
+    for lineno, s in _data_lines(path, header_line):
+        cells = s.split(delim)
+        if len(cells) > len(headers) and any(c.strip() for c in cells[len(headers):]):
+            raise DaqFileError(path, f"{len(cells)} {_DELIM_NAMES.get(delim, delim)}-separated values, but the "
+                               f"header names {len(headers)} ({delim.join(headers)}): a shifted or merged row?",
+                               lineno)
 
 
 def _explain_rows(path: Path, header_line: int, delim: str, decimal: str, headers: list[str],

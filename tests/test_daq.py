@@ -281,14 +281,19 @@ def test_a_large_file_is_read_with_numpy_not_python_rows(tmp_path):
     ("t_s,force_n\n0,1\n0.001,2\n0.0005,3\n", None, "line 4: t_s: time goes backwards"),
     ("t_s,force_n\n0,1\n0.001,1.5.3\n", None, "line 3: column 'force_n': '1.5.3' is not a finite number"),
     ("t_s,force_n\n0,1\n0.001\n", None, "line 3: truncated row: 1 of 2 comma-separated values"),
+    ("t_s,force_n\n0,1\n0.001,2,5\n0.002,3\n", None, "line 3: 3 comma-separated values, but the header names 2"),
+    ("t_s,force_n\n", None, "line 1: no data rows after the header"),
     ("Time [s];Acc [g]\n0;1.000,5\n0,001;2\n", None, "both '.' and ','"),
     ("force_n\n1\n2\n", None, "no time column"),
     ("", None, "the file is empty"),
 ])
 def test_bad_files_give_one_clear_line(tmp_path, text, spec, words):
+    import warnings
+
     path = tmp_path / "bad.csv"
     path.write_text(text)
-    with pytest.raises(daq.DaqFileError) as info:
+    with pytest.raises(daq.DaqFileError) as info, warnings.catch_warnings():
+        warnings.simplefilter("error")  # the one line only, no library warning before it
         daq.read(path, spec)
     msg = str(info.value)
     assert msg.startswith(str(path)) and words in msg and "\n" not in msg, msg
@@ -439,3 +444,10 @@ def test_a_truncated_mat_file_gives_one_clear_line(tmp_path, version, cut):
     with pytest.raises(daq.DaqFileError) as info:
         daq.read(path)
     assert str(info.value).startswith(str(path)) and "\n" not in str(info.value)
+
+
+def test_a_trailing_empty_cell_is_a_dialect_not_an_error(tmp_path):
+    path = tmp_path / "trailing.csv"
+    path.write_text("t_s,force_n\n" + "".join(f"{k / 1000:.3f},{np.sin(k / 50):.6f},\n" for k in range(100)))
+    rec = daq.read(path)
+    assert rec["force_n"].size == 100 and rec["force_n"][50] == pytest.approx(np.sin(1.0), abs=1e-6)
