@@ -49,6 +49,8 @@ FROZEN_LAB_KEYS: tuple[str, ...] = ("v_max", "stroke_margin_m", "max_refit_pct",
 LIMITS_NAME = "limits.json"
 #: a channel with at most this many distinct values is dead or quantised beyond use
 MIN_LEVELS = 8
+#: a channel with fewer distinct values than this that sits on its extreme is too coarse, not clipped
+COARSE_LEVELS = 100
 #: a channel at its own maximum (or minimum) for this long is clipped, s (and at least CLIP_RUN_SAMPLES samples)
 CLIP_RUN_S = 0.002
 CLIP_RUN_SAMPLES = 5
@@ -202,6 +204,11 @@ def clipped_reason(values: np.ndarray, file_fs_hz: float) -> str | None:
     for side, extreme in (("maximum", float(np.max(values))), ("minimum", float(np.min(values)))):
         run = longest_run(np.abs(values - extreme) <= 1e-9 * span)
         if run >= need:
+            levels = np.unique(values).size
+            if levels < COARSE_LEVELS:  # a slow peak stays on one coarse level: that is resolution, not clipping
+                step = float(np.min(np.diff(np.unique(values))))
+                return (f"takes only {levels} distinct values (steps of {step:.3g}): too coarse to read (a DAQ "
+                        "range set far too wide, or a rounded export?); record it with a finer resolution")
             return (f"is clipped: {run} consecutive samples at its {side} {extreme:.6g} (the DAQ's range was "
                     "exceeded); lower the range's gain or the level and play again")
     return None

@@ -550,3 +550,10 @@ def test_an_accelerometer_reading_10_percent_low_without_a_displacement_sensor_k
         peak = float(np.max(np.abs(plant.response(drive_of(run_dir, k + 1)).displacement_m)))
         assert peak <= stroke, (k + 1, peak)
     assert json.loads((run_dir / "lab" / "play04" / "play.json").read_text())["level"] > 0.9
+
+
+def test_a_coarsely_quantised_displacement_is_named_as_such_not_as_clipping(started, tmp_path):
+    run_dir, plant = started
+    meas = plant.play(drive_of(run_dir, 1))
+    coarse = np.round(meas.displacement_m, 3)  # exported in whole mm
+    refused(run_dir, daq(tmp_path / "mm_steps.csv", meas, displacement_m=coarse), "too coarse to read")
