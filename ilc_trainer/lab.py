@@ -519,7 +519,7 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     pred_f = pred["force_n"][:horizon]
     # 2: check (ilc_trainer.lab_checks: each refusal one line, nothing written)
     earlier = {h["play"]: _measured_force(run, h["play"]) for h in history[:-1]}
-    checked = _check(run, k, src, meas, pred, n, earlier)
+    checked = _check(run, k, src, meas, pred, drive, earlier)
     disp_meas = checked["displacement_m"]
 
     # 3: score
@@ -691,7 +691,7 @@ def _copy_name(d: Path, suffix: str, raw: bytes) -> Path:
     raise LabError(f"{d}: no free name for the copy of the recording")
 
 
-def _check(run: LabRun, k: int, src: str, meas: MeasuredPlay, pred: dict[str, np.ndarray], n: int,
+def _check(run: LabRun, k: int, src: str, meas: MeasuredPlay, pred: dict[str, np.ndarray], drive: np.ndarray,
            earlier: dict[int, np.ndarray]) -> dict[str, Any]:
     """Step 2: what play ``k``'s measurement must pass before the loop learns from it (:mod:`ilc_trainer.lab_checks`).
 
@@ -699,6 +699,7 @@ def _check(run: LabRun, k: int, src: str, meas: MeasuredPlay, pred: dict[str, np
     warning), the lag and correlations, the force's gain against the prediction and the warnings.
     """
     s = run.settings
+    n = drive.size
     pred_f = pred["force_n"][:meas.covered]
     warnings: list[str] = []
     checks.check_rate(src, meas.t_s, run.reference_n, run.fs_hz)
@@ -750,7 +751,7 @@ def _check(run: LabRun, k: int, src: str, meas: MeasuredPlay, pred: dict[str, np
         checks.check_units(src, float(np.sign(ls_gain(disp_meas[:n], x_pred))) * rms_ratio(disp_meas[:n], x_pred),
                            "displacement")
     checks.check_right_play(src, k, meas.force_n[:n], pred_f[:n], earlier)
-    checks.check_amplitude(src, gain)
+    checks.check_amplitude(src, gain, checks.amplitude_bounds(run.model, run.corners(), _padded(drive, meas.covered), n))
     return {"displacement_m": disp_meas, "lag": lag, "lag_correlation": lag_corr, "correlation": corr,
             "gain": gain, "warnings": warnings}
 

@@ -14,7 +14,7 @@ check                      refuses
 :func:`check_channel`      a dead channel (flat, constant, all zeros, a few levels); clipping at either side
 :func:`check_units`        a channel whose gain against the prediction is a units factor (g, k, m) or inverted
 :func:`check_right_play`   the recording of an earlier play (judged by gain and shape against its measurement)
-:func:`check_amplitude`    a force more than 3 x either way of the prediction
+:func:`check_amplitude`    a force RMS no shaker in the plausibility region gives (3 x either way, or the corners')
 :func:`check_sensors_agree` a displacement that is not the force's double integral (a wrong sensitivity)
 :func:`check_refit`        a refit outside the plausibility region (``lab.max_refit_pct``,
                            ``lab.max_refit_latency_s``) around the run's shaker
@@ -247,11 +247,25 @@ def check_units(source: str, gain: float, channel: str = "force") -> None:
 MAX_AMPLITUDE_RATIO = 3.0
 
 
-def check_amplitude(source: str, ratio: float) -> None:
-    """Refuse a force whose RMS is beyond :data:`MAX_AMPLITUDE_RATIO` either way of the prediction's."""
-    if not 1.0 / MAX_AMPLITUDE_RATIO <= ratio <= MAX_AMPLITUDE_RATIO:
+def amplitude_bounds(model: ShakerModel, corners: list[ShakerModel], drive_v: np.ndarray, n: int) -> tuple[float, float]:
+    """The force RMS ratios (to ``model``'s) a shaker in the plausibility region may give for ``drive_v``:
+    :data:`MAX_AMPLITUDE_RATIO` either way, widened to 1.2 x the corners' own (a resonant corner can exceed it)."""
+    ref = float(np.std(model.linear_twin().simulate(drive_v).force_n[:n]))
+    if ref <= 0:
+        return 1.0 / MAX_AMPLITUDE_RATIO, MAX_AMPLITUDE_RATIO
+    ratios = [float(np.std(c.linear_twin().simulate(drive_v).force_n[:n])) / ref for c in corners]
+    return min(1.0 / MAX_AMPLITUDE_RATIO, min(ratios, default=1.0) / 1.2), max(MAX_AMPLITUDE_RATIO,
+                                                                              1.2 * max(ratios, default=1.0))
+
+
+def check_amplitude(source: str, ratio: float, bounds: tuple[float, float] = (1 / MAX_AMPLITUDE_RATIO,
+                                                                            MAX_AMPLITUDE_RATIO)) -> None:
+    """Refuse a force whose RMS ratio to the prediction's is outside ``bounds`` (:func:`amplitude_bounds`)."""
+    lo, hi = bounds
+    if not lo <= ratio <= hi:
         raise LabError(f"{source}: the measured force's RMS is {ratio:.3g} x the prediction's (no shaker in the "
-                       "plausibility region gives more than 3 x either way): check the sensor's sensitivity and units")
+                       f"plausibility region gives more than {hi:.3g} x or less than {lo:.3g} x for this drive): "
+                       "check the sensor's sensitivity and units")
 
 
 def check_right_play(source: str, k: int, measured_n: np.ndarray, predicted_n: np.ndarray,

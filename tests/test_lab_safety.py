@@ -557,3 +557,23 @@ def test_a_coarsely_quantised_displacement_is_named_as_such_not_as_clipping(star
     meas = plant.play(drive_of(run_dir, 1))
     coarse = np.round(meas.displacement_m, 3)  # exported in whole mm
     refused(run_dir, daq(tmp_path / "mm_steps.csv", meas, displacement_m=coarse), "too coarse to read")
+
+
+def test_the_region_s_most_resonant_corner_is_not_refused_as_a_units_error(started, tmp_path):
+    """That corner gives 3.1 x the model's force RMS on play 1: a fixed 3 x bound called an honest plant of
+    the region a sensitivity error. The bound is widened to what the corners give for the drive played, and
+    the force twice the reference's is then stopped by the abort rule, for what it is."""
+    from shaker_env.plant import SimulatedPlant
+
+    run_dir, _ = started
+    run = lab.open_run(run_dir)
+    drive = drive_of(run_dir, 1)
+    ref = np.std(run.model.simulate(drive).force_n)
+    corner = max(run.corners(), key=lambda c: np.std(c.simulate(drive).force_n))
+    assert np.std(corner.simulate(drive).force_n) / ref > lab_checks.MAX_AMPLITUDE_RATIO
+    plant = SimulatedPlant(corner.params, run.fs_hz, noise_force_n=1.0, seed=2)
+    path = daq(tmp_path / "corner.csv", plant.play(drive))
+    # its response lags 0.1 s (phase), beyond the default lag bound: the lab raises it for such a shaker
+    with pytest.raises(lab.LabError) as err:
+        lab.next_play(run_dir, path, ["lab.align=time", "lab.max_lag_s=0.15"])
+    assert "lab.abort_force_factor" in str(err.value) and "sensitivity" not in str(err.value), str(err.value)
