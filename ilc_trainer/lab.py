@@ -66,6 +66,7 @@ from ilc_trainer.lab_run import (  # noqa: F401 (the loop's public names)
     open_run,
     plays,
     read_drive,
+    read_play,
 )
 from shaker_env.identify import IdentificationError, fit_time_domain
 from shaker_env.io import (
@@ -401,7 +402,7 @@ def check_play_file(run_dir: str | Path, k: int, drive_v: np.ndarray) -> checks.
     """
     run = open_run(run_dir)
     d = run.play_dir(k)
-    info = _read_json(d / "play.json")
+    info = read_play(run, k)
     try:
         model = ShakerModel(ShakerParams.from_dict(_read_json(d / MODEL_NAME)["params"]), fs_hz=run.fs_hz,
                             stroke_mode="ignore")

@@ -195,17 +195,19 @@ def plays(run: LabRun) -> list[dict[str, Any]]:
     """
     out = []
     k = 1
-    while run.play_dir(k).is_dir():
-        info_path = run.play_dir(k) / "play.json"
-        if not info_path.is_file():
-            break
-        info = _read_sealed(info_path, {"play": lambda v, k=k: v == k and not isinstance(v, bool), **_PLAY_FIELDS})
-        measured = run.play_dir(k) / "measured.json"
-        if measured.is_file():
-            info["measured"] = _read_sealed(measured, _MEASURED_FIELDS)
-        out.append(info)
+    while (run.play_dir(k) / "play.json").is_file():
+        out.append(read_play(run, k))
         k += 1
     return out
+
+
+def read_play(run: LabRun, k: int) -> dict[str, Any]:
+    """Play ``k``'s ``play.json`` (plus ``measured`` once its response was taken), checked as :func:`plays` does."""
+    d = run.play_dir(k)
+    info = _read_sealed(d / "play.json", {"play": lambda v: v == k and not isinstance(v, bool), **_PLAY_FIELDS})
+    if (d / "measured.json").is_file():
+        info["measured"] = _read_sealed(d / "measured.json", _MEASURED_FIELDS)
+    return info
 
 
 @contextmanager

@@ -156,6 +156,12 @@ def test_a_play_export_uses_the_plays_model_and_checks_the_corners(run_dir, tmp_
     (play / "model.json").write_text(json.dumps({"params": {"no_such_field": 1}}))
     with pytest.raises(ExportError, match="model.json"):
         export(run_dir, tmp_path / "r.csv", play=1, ramp_s=0.2)
+    # a level edited by hand would scale the check's measured state: refused, naming play.json
+    (play / "model.json").write_text(json.dumps({"params": params}))
+    info = json.loads((play / "play.json").read_text())
+    (play / "play.json").write_text(json.dumps(dict(info, level=1.0)))
+    with pytest.raises(ExportError, match="play.json: edited since the loop wrote it"):
+        export(run_dir, tmp_path / "s.csv", play=1, ramp_s=0.2)
 
 
 def test_cli_ramp_overflow_is_one_line_and_exit_2(run_dir, tmp_path) -> None:
