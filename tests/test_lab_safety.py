@@ -296,12 +296,17 @@ def test_every_play_passes_the_shared_check_and_export_repeats_it(started, tmp_p
 
 # -- a property: faults at random plays never move a plant in the region beyond the stroke ------
 FAULT_NEEDLES = {"g": "looks like g", "reuse": "recording of play", "clip": "clipped", "ms": "looks like milliseconds",
-                 "inverted": "inverted", "mm": "looks like mm", "slow": "record at"}
+                 "inverted": "inverted", "mm": "looks like mm", "slow": "record at",
+                 "own": "a file the loop wrote", "x_sensitivity": "lab.sensor_tolerance"}
 FAULTS = (*FAULT_NEEDLES, "zero_x")
 
 
-def _faulty(kind, meas, earlier, path):
+def _faulty(kind, meas, earlier, path, play_dir=None):
     acc = meas.force_n / 31.2
+    if kind == "own":  # the play's own prediction handed in as its recording
+        return play_dir / "predicted.csv"
+    if kind == "x_sensitivity":  # the displacement sensor's sensitivity entered 30 % wrong
+        return daq(path, meas, displacement_m=0.7 * meas.displacement_m)
     if kind == "g":
         return daq(path, meas, acceleration_m_s2=acc / G)
     if kind == "reuse":
@@ -348,7 +353,7 @@ def test_property_faulty_plays_never_leave_the_stroke_on_plants_in_the_region(ru
             kind = FAULTS[int(rng.integers(len(FAULTS)))] if rng.random() < 0.6 and k > 1 else None
             # "reuse": the previous play played again (new noise, other bytes) and handed in as this one's
             again = plant.play(drive_of(rd, k - 1)) if kind == "reuse" else None
-            bad = _faulty(kind, meas, again, tmp_path / f"f{trial}{k}.csv") if kind else None
+            bad = _faulty(kind, meas, again, tmp_path / f"f{trial}{k}.csv", rd / "lab" / f"play{k:02d}") if kind else None
             if kind == "zero_x":  # taken, with the displacement estimated
                 lab.next_play(rd, bad)
             elif kind == "reuse" and _nearly_equal(drive, drive_of(rd, k - 1)):
