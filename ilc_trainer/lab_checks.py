@@ -4,23 +4,27 @@ Each check is a function with one reason: it returns nothing, or raises :class:`
 saying what the measurement looks like and what to do (the loop then writes nothing and the level is
 never raised on such a play). ``lab next`` (:func:`ilc_trainer.lab._step`) calls them in this order:
 
-=========================  ===================================================================================
-check                      refuses
-=========================  ===================================================================================
-:func:`check_overrides`    ``--set`` of anything but ``lab.*``, ``output.*``, ``daq.*`` (and, at ``lab next``,
-                           the limits frozen at ``lab init``)
-:func:`check_frozen`       a reference, shaker or limit that changed since ``lab init`` (``lab/limits.json``)
-:func:`check_rate`         a file sampled too slowly for the reference's band
-:func:`check_channel`      a dead channel (flat, constant, all zeros, a few levels); clipping at either side
-:func:`check_units`        a channel whose gain against the prediction is a units factor (g, k, m) or inverted
-:func:`check_right_play`   the recording of an earlier play (judged by gain and shape against its measurement)
-:func:`check_amplitude`    a force RMS no shaker in the plausibility region gives (3 x either way, or the corners')
-:func:`check_sensors_agree` a displacement that is not the force's double integral (a wrong sensitivity)
-:func:`check_refit`        a refit outside the plausibility region (``lab.max_refit_pct``,
-                           ``lab.max_refit_latency_s``) around the run's shaker
-:func:`check_abort`        a force beyond ``lab.abort_force_factor`` x the reference's peak; an RMSE that grew
-                           by ``lab.abort_rmse_growth`` two plays in a row
-=========================  ===================================================================================
+===========================  ====================================================================================
+check                        refuses
+===========================  ====================================================================================
+:func:`check_overrides`      ``--set`` of anything but ``lab.*``, ``output.*``, ``daq.*`` (and, at ``lab next``,
+                             the limits frozen at ``lab init``)
+:func:`check_frozen`         a reference, shaker or limit that changed since ``lab init`` (``lab/limits.json``,
+                             sealed like each play's JSON: :func:`read_limits` refuses an edited one)
+:func:`check_rate`           a file sampled too slowly for the reference's band
+:func:`check_channel`        a dead channel (flat, constant, all zeros, a few levels, too coarse); clipping at
+                             either side
+:func:`check_units`          a channel whose gain against the prediction is a units factor (g, k, m) or inverted
+:func:`check_right_play`     the recording of an earlier play (judged by gain and shape against its measurement)
+:func:`check_amplitude`      a force RMS no shaker in the plausibility region gives (3 x either way, or the
+                             corners' own for the drive)
+:func:`check_refit`          a refit outside the plausibility region (``lab.max_refit_pct``,
+                             ``lab.max_refit_latency_s``) around the run's shaker
+:func:`check_abort`          a force beyond ``lab.abort_force_factor`` x the reference's peak; an RMSE that grew
+                             by ``lab.abort_rmse_growth`` two plays in a row
+:func:`check_sensors_agree`  a displacement that is not the force's double integral within
+                             ``lab.sensor_tolerance`` (a wrong sensitivity of either sensor)
+===========================  ====================================================================================
 
 :func:`drive_check` is the one check every drive the loop writes passes (and ``export --play N``
 repeats): the voltage bound, and the stroke over drive and run-out on the loop's current model and on
