@@ -2,15 +2,17 @@
 
 A run directory carries ``manifest.json``, naming the project, the run, the method, the config's
 hash and the files the run wrote. Directories written before the manifest existed count as earlier
-runs of this project when they hold its ``config.yaml`` and ``metrics.json``.
+runs of this project when they hold its ``config.yaml`` (with a ``reference``) and its ``metrics.json``
+(with an ``rmse_n``) or a checkpoint.
 
 The rules (:func:`open_run`), the same for every method:
 
 - a fresh run goes into a missing or empty directory;
 - a fresh run into a non-empty directory that is not an earlier run of this project is refused;
 - a fresh run into an earlier run's directory is refused unless ``overwrite`` (``--overwrite``):
-  then that run's files are removed, and only those (the manifest's list and this project's file
-  names); a ``lab/`` folder holding plays is never touched: the run is refused instead;
+  then that run's files, and only those (the manifest's list and this project's file names), are set
+  aside in ``.overwritten/`` and deleted once the new run is complete; a new run that fails or is
+  interrupted puts them back; a ``lab/`` folder holding plays is never touched: the run is refused instead;
 - the manifest claims only files the run wrote: this project's file names (:data:`RUN_FILE_PATTERNS`, or
   :meth:`RunDir.claim`), absent before the run; a file a user puts there meanwhile stays the user's;
 - a symlink in a run directory is never followed to delete or replace: a linked file is removed as a
@@ -107,10 +109,26 @@ def is_earlier_run(run_dir: str | Path) -> bool:
     run_dir = Path(run_dir)
     if read_manifest(run_dir) is not None:
         return True
-    if not (run_dir / "config.yaml").is_file():
+    # Without a manifest the files must be this project's by content, not by name: a lab's own folder
+    # holding a config.yaml and a metrics.json would otherwise be "replaced" by --overwrite.
+    config = _json_or_yaml(run_dir / "config.yaml", yaml_file=True)
+    if not (isinstance(config, dict) and "reference" in config):
         return False
+    metrics = _json_or_yaml(run_dir / "metrics.json")
+    state = _json_or_yaml(run_dir / "checkpoint" / "state.json")
     # finished (metrics.json) or interrupted before the manifest existed (a checkpoint)
-    return (run_dir / "metrics.json").is_file() or (run_dir / "checkpoint" / "state.json").is_file()
+    return (isinstance(metrics, dict) and "rmse_n" in metrics) or isinstance(state, dict)
+
+
+def _json_or_yaml(path: Path, yaml_file: bool = False) -> Any:
+    """The document in ``path`` (``None`` where it is missing or unreadable)."""
+    import yaml
+
+    try:
+        text = path.read_text(encoding="utf-8")
+        return yaml.safe_load(text) if yaml_file else json.loads(text)
+    except (OSError, ValueError, yaml.YAMLError):  # unreadable: not this project's
+        return None
 
 
 def _entries(run_dir: Path) -> list[str]:
@@ -352,17 +370,52 @@ def _claimed(run_dir: Path) -> set[str]:
     return out
 
 
-def _remove_earlier(run_dir: Path) -> list[str]:
-    """Remove the earlier run's files (only those) and the folders they leave empty; returns them."""
-    removed = []
+#: where ``--overwrite`` sets the earlier run's files aside until the new run is complete
+SET_ASIDE = ".overwritten"
+
+
+def _set_aside(run_dir: Path) -> list[str]:
+    """Move the earlier run's files (only those) into :data:`SET_ASIDE`; returns them.
+
+    They are deleted once the new run is complete (:func:`_drop_set_aside`) and put back where it fails or
+    is interrupted (:func:`_restore_set_aside`): an ``--overwrite`` that does not finish loses nothing.
+    """
+    moved = []
+    aside = run_dir / SET_ASIDE
     for path in run_files(run_dir):
-        path.unlink(missing_ok=True)
-        removed.append(path.relative_to(run_dir).as_posix())
+        rel = path.relative_to(run_dir).as_posix()
+        dest = aside / rel
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(path, dest)  # a link moves as a link
+        moved.append(rel)
     ckpt = run_dir / "checkpoint"
     if ckpt.is_dir() and not ckpt.is_symlink():
         with contextlib.suppress(OSError):
             ckpt.rmdir()  # only when empty
-    return removed
+    return moved
+
+
+def _drop_set_aside(run_dir: Path) -> None:
+    """Delete what :func:`_set_aside` moved (the new run is complete)."""
+    import shutil
+
+    aside = run_dir / SET_ASIDE
+    if aside.is_dir() and not aside.is_symlink():
+        shutil.rmtree(aside)  # holds only the earlier run's files (links removed as links)
+
+
+def _restore_set_aside(rd: RunDir) -> None:
+    """Remove the new run's files and put the earlier run's back (an ``--overwrite`` that did not finish)."""
+    aside = rd.path / SET_ASIDE
+    for rel in [*rd.files(), MANIFEST]:
+        path = _inside(rd.path, rel)
+        if path is not None and (path.is_symlink() or path.is_file()):
+            path.unlink()
+    for src in sorted(p for p in aside.rglob("*") if p.is_symlink() or p.is_file()):
+        dest = rd.path / src.relative_to(aside)
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        os.replace(src, dest)
+    _drop_set_aside(rd.path)
 
 
 def prepare(run_dir: str | Path, *, method: str, name: str, config_sha256: str,
@@ -377,6 +430,10 @@ def prepare(run_dir: str | Path, *, method: str, name: str, config_sha256: str,
         raise RunDirError(f"{run_dir}: {', '.join(f + '/' for f in linked)} is a symlink (to "
                           f"{os.readlink(run_dir / linked[0])}); this project writes that folder itself and never "
                           "follows a link to delete or replace files: remove the link or choose another --out")
+    if (run_dir / SET_ASIDE).exists():
+        raise RunDirError(f"{run_dir}: {SET_ASIDE}/ holds an earlier run set aside by an --overwrite that never "
+                          "finished (the process was killed): move its files back into the folder, or delete "
+                          f"{SET_ASIDE}/ if that run is not wanted, then run again")
     entries = _entries(run_dir)
     earlier = is_earlier_run(run_dir)
     if resume:
@@ -408,7 +465,7 @@ def prepare(run_dir: str | Path, *, method: str, name: str, config_sha256: str,
             raise RunDirError(f"{run_dir}: --overwrite refused: lab/ holds plays ({', '.join(held[:3])}"
                               f"{', ...' if len(held) > 3 else ''}) measured on the shaker; move them away or "
                               "choose another --out")
-        _remove_earlier(run_dir)
+        _set_aside(run_dir)
         before = _claimed(run_dir)
     started = _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds")
     rd = RunDir(run_dir, method, name, config_sha256, resume, started, before)
@@ -447,6 +504,9 @@ def open_run(run_dir: str | Path, *, method: str, config: Any, overwrite: bool =
         try:
             yield rd
         except BaseException as exc:
+            if (run_dir / SET_ASIDE).is_dir():  # an --overwrite that did not finish: the earlier run comes back
+                _restore_set_aside(rd)
+                raise
             now = _stat_all(run_dir)
             now.pop(MANIFEST, None)
             untouched = {k: v for k, v in seen.items() if k != MANIFEST} == now
@@ -458,6 +518,7 @@ def open_run(run_dir: str | Path, *, method: str, config: Any, overwrite: bool =
                 rd.write_manifest("interrupted" if isinstance(exc, KeyboardInterrupt) else "failed")
             raise
         rd.finish()
+        _drop_set_aside(run_dir)
 
 
 def _stat_all(run_dir: Path) -> dict[str, tuple[int, int]]:

@@ -98,3 +98,43 @@ def test_the_recording_never_writes_through_a_linked_partial_file(tmp_path: Path
     log.close()
     assert thesis.read_bytes() == b"mine"
     assert (out / "run.rrd").is_file() and not (out / "run.rrd").is_symlink()
+
+
+def test_a_folder_of_another_tools_config_and_metrics_is_not_taken_for_an_earlier_run(tmp_path: Path) -> None:
+    out = tmp_path / "theirs"
+    out.mkdir()
+    files = {"config.yaml": "lr: 0.1   # another tool's\n", "metrics.json": '{"accuracy": 0.93}\n',
+             "report.md": "# my notes\n", "drive.csv": "t,v\n"}
+    for name, text in files.items():
+        (out / name).write_text(text)
+    assert not rundir.is_earlier_run(out)
+    with pytest.raises(rundir.RunDirError, match="not a run of this project"):
+        with rundir.open_run(out, method="optimal", config=CONFIG, overwrite=True):
+            pass
+    assert {name: (out / name).read_text() for name in files} == files
+
+
+@pytest.mark.parametrize("stop", [RuntimeError("the solver refused"), KeyboardInterrupt()])
+def test_an_overwrite_that_does_not_finish_puts_the_earlier_run_back(tmp_path: Path, stop: BaseException) -> None:
+    out = tmp_path / "x"
+    _a_run(out)
+    before = {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    with pytest.raises(type(stop)):
+        with rundir.open_run(out, method="ilc", config=CONFIG, overwrite=True) as rd:
+            atomic_write_text(rd.path / "config.yaml", "name: the new run\n")
+            atomic_write_text(rd.path / "report.md", "half a report\n")
+            raise stop
+    after = {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert after == before  # the earlier run, whole; nothing of the new one
+    assert not (out / rundir.SET_ASIDE).exists()
+
+
+def test_a_finished_overwrite_leaves_no_set_aside_files(tmp_path: Path) -> None:
+    out = tmp_path / "x"
+    _a_run(out)
+    (out / "report.md").write_text("the earlier run's report\n")
+    with rundir.open_run(out, method="ilc", config=CONFIG, overwrite=True) as rd:
+        assert (rd.path / rundir.SET_ASIDE / "report.md").is_file() and not (rd.path / "report.md").exists()
+        atomic_write_text(rd.path / "config.yaml", "name: the new run\n")
+    assert not (out / rundir.SET_ASIDE).exists() and not (out / "report.md").exists()
+    assert (out / "config.yaml").read_text() == "name: the new run\n"
