@@ -1040,7 +1040,65 @@ def _parser() -> argparse.ArgumentParser:
                    help="drive peak (default: v_limit, +-5 V): uniform white noise within +-amplitude")
     s.add_argument("--bandwidth", type=float, default=None, metavar="HZ",
                    help="band-limit the drive: Gaussian, low-passed, RMS amplitude/3, clipped at +-amplitude")
+    ap.add_argument("--overwrite", action="store_true",
+                    help="replace --out, --plot and --report where they exist (never an input file)")
     return ap
+
+
+#: the longest test --simulate writes, in samples (about 1.6 GB of columns)
+MAX_SIMULATED_SAMPLES = 50_000_000
+
+
+def _check_options(args: argparse.Namespace) -> None:
+    """Refuse options no test has, before any work (each one line naming the option)."""
+    def finite(name: str, value: float | None, low: float, strict: bool = True, unit: str = "") -> None:
+        if value is None:
+            return
+        ok = math.isfinite(value) and (value > low if strict else value >= low)
+        if not ok:
+            raise IdentificationError(f"--{name} {value:g}: expected a finite number {'>' if strict else '>='} "
+                                      f"{low:g}{unit}")
+
+    finite("delay-samples", args.delay_samples, 1.0, strict=False,
+           unit=" (1: the DAQ's one-sample convention; each sample more is 1/fs of latency)")
+    for name in ("f-min", "mass", "stroke", "v-limit"):
+        finite(name, getattr(args, name.replace("-", "_")), 0.0)
+    finite("f-max", args.f_max, args.f_min if math.isfinite(args.f_min) else 0.0)
+    if args.simulate:
+        finite("fs", args.fs, 0.0, unit=" Hz")
+        finite("duration", args.duration, 0.0, unit=" s")
+        finite("noise", args.noise, 0.0, strict=False)
+        finite("bandwidth", args.bandwidth, 0.0, unit=" Hz")
+        if args.duration * args.fs > MAX_SIMULATED_SAMPLES:
+            raise IdentificationError(f"--duration {args.duration:g} s at --fs {args.fs:g} Hz: "
+                                      f"{args.duration * args.fs:.3g} samples, more than the "
+                                      f"{MAX_SIMULATED_SAMPLES:.0e} a test file holds here")
+        finite("amplitude", args.amplitude, 0.0, unit=" V")
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Refuse an output that is an input, twice named, a folder, or (without ``--overwrite``) an existing file.
+
+    identify writes whatever it is told to: a recording given as ``--out`` would be replaced by the YAML.
+    """
+    inputs = {name: path for name, path in (("--input", args.input), ("--shaker", args.shaker),
+                                            ("--daq", args.daq)) if path is not None}
+    outputs = [(name, path) for name, path in (("--out", args.out), ("--plot", args.plot),
+                                               ("--report", args.report)) if path is not None]
+    seen: dict[Path, str] = {}
+    for name, path in outputs:
+        where = Path(path).resolve()
+        for in_name, in_path in inputs.items():
+            if Path(in_path).resolve() == where:
+                raise IdentificationError(f"{name} {path} is also {in_name}: it would be replaced; nothing written")
+        if where in seen:
+            raise IdentificationError(f"{name} {path} is also {seen[where]}: one would replace the other")
+        seen[where] = name
+        if Path(path).is_dir():
+            raise IdentificationError(f"{name} {path}: a folder; expected a file path")
+        if Path(path).exists() and not args.overwrite:
+            raise IdentificationError(f"{name} {path}: exists; identify replaces no file unasked: pass --overwrite, "
+                                      "or choose another path")
 
 
 def _daq_block(path: Path) -> dict[str, Any]:
@@ -1085,10 +1143,15 @@ def _print_summary(res: IdentificationResult) -> None:
 
 
 def _main(args: argparse.Namespace) -> int:
+    _check_options(args)
+    _check_outputs(args)
     if args.simulate:
         if args.input is not None:
             raise IdentificationError("--simulate writes a synthetic test to --out; do not combine it with --input")
         params = ShakerParams.from_yaml(args.shaker) if args.shaker is not None else ShakerParams()
+        if args.amplitude is not None and args.amplitude > params.amplifier_max_v:
+            raise IdentificationError(f"--amplitude {args.amplitude:g} V: above the amplifier's input "
+                                      f"(amplifier_max_v {params.amplifier_max_v:g} V); a test drive stays within it")
         t0 = time.perf_counter()
         data = simulate_test(params, duration_s=args.duration, noise=args.noise, seed=args.seed, fs_hz=args.fs,
                              stroke_mode=args.stroke_mode, amplitude_v=args.amplitude, bandwidth_hz=args.bandwidth)

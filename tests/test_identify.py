@@ -289,3 +289,43 @@ def test_a_plot_that_cannot_be_written_names_plot_and_leaves_no_shaker_file(tmp_
     err = capsys.readouterr().err
     assert "--plot" in err and "Traceback" not in err
     assert not out.exists()
+
+
+def test_identify_replaces_no_file_unasked_and_never_its_input(tmp_path, capsys):
+    """``--out test.csv`` for ``--input test.csv`` replaced the recording with the YAML, and any existing
+    file was replaced without a word."""
+    test = tmp_path / "test.csv"
+    assert main(["--simulate", "--duration", "60", "--out", str(test)]) == 0
+    recording = test.read_bytes()
+    for argv, words in [
+        (["--input", str(test), "--out", str(test)], "--out {} is also --input"),
+        (["--input", str(test), "--out", str(tmp_path / "s.yaml"), "--plot", str(test), "--overwrite"],
+         "--plot {} is also --input"),
+        (["--simulate", "--duration", "60", "--out", str(test)], "--out {}: exists"),
+    ]:
+        assert main(argv) == 2
+        err = capsys.readouterr().err
+        assert words.format(test) in err and "Traceback" not in err, err
+        assert test.read_bytes() == recording
+    mine = tmp_path / "my.yaml"
+    mine.write_text("my notes\n")
+    assert main(["--input", str(test), "--out", str(mine), "--segment", "8192"]) == 2
+    assert mine.read_text() == "my notes\n"
+    assert main(["--input", str(test), "--out", str(mine), "--segment", "8192", "--overwrite"]) == 0
+    assert ShakerParams.from_yaml(mine).k_a_n_per_v > 0
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--delay-samples", "-3"], "--delay-samples -3: expected a finite number >= 1"),
+    (["--delay-samples", "nan"], "--delay-samples nan: expected a finite number"),
+    (["--simulate", "--fs", "0"], "--fs 0: expected a finite number > 0 Hz"),
+    (["--simulate", "--fs", "nan"], "--fs nan"),
+    (["--simulate", "--duration", "1e12"], "more than the"),
+    (["--simulate", "--amplitude", "100"], "--amplitude 100 V: above the amplifier's input"),
+])
+def test_identify_options_no_test_has_are_one_line(tmp_path, capsys, argv, words):
+    inputs = [] if "--simulate" in argv else ["--input", str(tmp_path / "none.csv")]
+    assert main([*inputs, *argv, "--out", str(tmp_path / "o.csv")]) == 2
+    err = capsys.readouterr().err
+    assert words in err and "Traceback" not in err and err.count("\n") == 1, err
+    assert not (tmp_path / "o.csv").exists()
