@@ -156,7 +156,13 @@ def search(args: argparse.Namespace) -> dict[str, Any]:
             raise ValueError(f"{store}: not JSON ({exc}); refusing to overwrite") from None
         if not isinstance(doc, dict) or doc.get("generator") != "scripts/rl_search.py":
             raise ValueError(f"{store}: not written by scripts/rl_search.py; refusing to overwrite")
-        previous = [r for r in doc.get("rows", []) if doc.get("budget") == key and r.get("state") == "complete"]
+        stored = [r for r in doc.get("rows", []) if isinstance(r, dict) and r.get("state") == "complete"]
+        if stored and doc.get("budget") != key:
+            # a search resumes only under the budget its trials had: another one would drop them unseen
+            changed = sorted(k for k in key if (doc.get("budget") or {}).get(k) != key[k])
+            raise ValueError(f"{store}: holds {len(stored)} finished trial(s) of another budget ({', '.join(changed)} "
+                             "differ); resume with the same options, or choose another --out")
+        previous = stored
     study = optuna.create_study(direction="maximize", sampler=optuna.samplers.TPESampler(seed=args.seed))
     rows: list[dict[str, Any]] = []
     from tqdm.auto import tqdm
@@ -175,9 +181,16 @@ def search(args: argparse.Namespace) -> dict[str, Any]:
             study.tell(trial, state=optuna.trial.TrialState.FAIL)
             row.update(state="failed", error=str(exc).splitlines()[0])
         rows.append(row)
-        best = choose(rows)
-        write_outputs(args, base, names, rows, best, key)
-    return {"rows": rows, "best": choose(rows)}
+        kept = _with_earlier(rows, previous)
+        write_outputs(args, base, names, kept, choose(kept), key)
+    kept = _with_earlier(rows, previous)
+    return {"rows": kept, "best": choose(kept)}
+
+
+def _with_earlier(rows: list[dict[str, Any]], previous: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """``rows`` plus the stored finished trials this run has not (yet) reached: a shorter rerun keeps them all."""
+    seen = [r["values"] for r in rows]
+    return rows + [r for r in previous if r["values"] not in seen]
 
 
 def choose(rows: list[dict[str, Any]]) -> dict[str, Any] | None:

@@ -75,6 +75,14 @@ def test_search_reads_validation_only_spends_the_budget_and_resumes(tmp_path: Pa
     assert script.main(args) == 0  # same sampler seed, same results: every trial reused
     again = json.loads((out / "trials.json").read_text())["rows"]
     assert [r["values"] for r in again] == [r["values"] for r in first]
+    # a shorter rerun (a smoke test) keeps every finished trial, and the best stays the best of all
+    assert script.main([*args[:2], "--trials", "1", *args[4:]]) == 0
+    kept = json.loads((out / "trials.json").read_text())["rows"]
+    assert sorted(map(str, (r["values"] for r in kept))) == sorted(map(str, (r["values"] for r in first)))
+    assert rl.load_hyperparams("sac", ENV, out / "best.yaml") == chosen
+    # another budget would drop them unseen: refused, the trials untouched
+    assert script.main([*args[:5], "61", *args[6:]]) == 2
+    assert json.loads((out / "trials.json").read_text())["rows"] == kept
 
 
 def test_bad_options_get_one_line(tmp_path: Path, capsys) -> None:
