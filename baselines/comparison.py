@@ -869,7 +869,7 @@ def write_markdown(rows: Sequence[Row], path: str | Path, repeats: int = 1, plot
             return f"{mean}{pm}{_fmt(row.std[k], 2)}"
         return mean
 
-    lines = ["# Method comparison", "",
+    lines = [SUMMARY_TITLE, "",
              "Simulated replication of each experiment's reference by each method (the shaker model, "
              "synthetic references). " + (f"Mean ± sample std over {repeats} repeats (seed + k); "
                                          "seed-independent methods ran once. " if repeats > 1 else "")
@@ -996,6 +996,7 @@ def compare(config_paths: Sequence[str | Path], methods: Sequence[str], repeats:
 
     Returns ``{"rows", "outcomes", "tasks", "csv", "md", "png", "slope_png", "paper_md", "runs_md"}``.
     """
+    check_summary_folder(Path(out_dir))  # before any task runs: the summary must have somewhere to go
     tasks = plan(config_paths, methods, repeats, out_dir, overrides, timesteps,
                  overwrite=overwrite or bool(force), plants=plants)
     outcomes = execute(tasks, jobs=jobs, backend=backend, progress=progress, address=address,
@@ -1018,6 +1019,30 @@ def compare(config_paths: Sequence[str | Path], methods: Sequence[str], repeats:
                    runs_report=runs_md.name if runs_md else None)
     return {"rows": rows, "outcomes": outcomes, "tasks": tasks, "csv": csv_path, "md": md_path, "png": png_path,
             "slope_png": slope_png, "paper_md": paper_md, "runs_md": runs_md}
+
+
+#: the summary files :func:`compare` writes into its folder (``comparison.md`` last, with :data:`SUMMARY_TITLE`)
+SUMMARY_FILES: tuple[str, ...] = ("comparison.csv", "comparison_rmse.png", "comparison_rmse_slope.png", PAPER_TABLES,
+                                  RUNS_REPORT, "comparison.md")
+SUMMARY_TITLE = "# Method comparison"
+
+
+def check_summary_folder(out: Path) -> None:
+    """Refuse a sweep folder whose summary files :func:`compare` would replace but did not write.
+
+    An earlier sweep's folder has its ``comparison.md`` (titled :data:`SUMMARY_TITLE`); a folder holding any
+    of those names without it is someone else's.
+    """
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"{out}: a file; --out names the sweep's folder (its runs and summary go there)")
+    try:
+        ours = (out / "comparison.md").read_text(encoding="utf-8").startswith(SUMMARY_TITLE)
+    except (OSError, UnicodeDecodeError):
+        ours = False
+    found = [name for name in SUMMARY_FILES if (out / name).exists()]
+    if found and not ours:
+        raise ValueError(f"{out}: holds {', '.join(found)}, not a summary this project wrote (no comparison.md of "
+                         "an earlier sweep); refusing to replace them: choose another --out")
 
 
 def write_runs_report(run_dirs: Sequence[str | Path], path: str | Path) -> Path | None:

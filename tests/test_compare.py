@@ -195,3 +195,19 @@ def test_paper_tables_are_copied_exactly() -> None:
         name, motion, freq, amp = line.split("\t")
         t1[int(re.sub(r"\D", "", name))] = (motion, freq, amp)
     assert t1 == comparison.PAPER_TABLE1
+
+
+def test_a_folder_of_the_users_summary_names_is_refused_before_any_run(configs: list[Path], tmp_path: Path,
+                                                                      capsys: pytest.CaptureFixture) -> None:
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "comparison.csv").write_text("my own table\n")
+    args = ["--configs", str(configs[0]), "--methods", "optimal", "--out", str(out), "--quiet"]
+    assert compare_script.main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert "comparison.csv" in err and "refusing to replace" in err and len(err.splitlines()) == 1
+    assert (out / "comparison.csv").read_text() == "my own table\n"
+    assert [p.name for p in out.iterdir()] == ["comparison.csv"]  # nothing ran
+    (tmp_path / "a_file").write_text("x")
+    assert compare_script.main([*args[:5], str(tmp_path / "a_file"), "--quiet"]) == 2
+    assert "a file; --out names the sweep's folder" in capsys.readouterr().err
