@@ -259,7 +259,7 @@ def _latest_results(path: Path, results: dict[str, Any]) -> dict[str, Any]:
 
     try:
         stored = json.loads(path.read_text()).get("results", {})
-    except (OSError, ValueError):
+    except (OSError, ValueError, AttributeError):
         return results
     merged = {name: dict(entries) for name, entries in stored.items()}
     for name, entries in results.items():
@@ -315,11 +315,16 @@ def main(argv: list[str] | None = None) -> int:
         for c in configs:
             load_config(c, variant_overrides(variants[0], args.epochs, args.overrides))  # bad input: before any run
         doc: dict[str, Any] = {}
+        if args.out.is_dir():
+            raise ValueError(f"--out {args.out}: a folder; expected the JSON file to write")
         if args.out.is_file():
             import json
 
-            doc = json.loads(args.out.read_text())
-            if doc.get("generator") != "scripts/paper_protocol_stats.py":
+            try:
+                doc = json.loads(args.out.read_text(encoding="utf-8"))
+            except (OSError, ValueError) as exc:  # UnicodeDecodeError is a ValueError
+                raise ValueError(f"{args.out}: not a JSON file of this script ({exc}); refusing to overwrite") from None
+            if not isinstance(doc, dict) or doc.get("generator") != "scripts/paper_protocol_stats.py":
                 raise ValueError(f"{args.out}: not written by scripts/paper_protocol_stats.py; refusing to overwrite")
         doc.update({"generator": "scripts/paper_protocol_stats.py", "definitions": DEFINITIONS,
                     "paper_semantics": paper_semantics()})

@@ -107,14 +107,22 @@ def main(argv: list[str] | None = None) -> int:
         from shaker_env.score import OPTIMUM_FILE, write_optimum_file
 
         env_id = args.env or "ShakerForceRL-v1"
-        write_optimum_file(env_id, ("validation", "test"), OPTIMUM_FILE, progress=True,
-                           command="python scripts/rl_evaluate.py --write-optimum" + (f" --env {env_id}" if args.env else ""))
+        try:
+            write_optimum_file(env_id, ("validation", "test"), OPTIMUM_FILE, progress=True,
+                               command="python scripts/rl_evaluate.py --write-optimum" + (f" --env {env_id}" if args.env else ""))
+        except (ValueError, gym_error()) as exc:
+            print(f"rl_evaluate: --env {env_id}: {exc}", file=sys.stderr)
+            return 2
         print(f"wrote {OPTIMUM_FILE}")
         return 0
     if args.env is None or args.policy is None:
         parser.error("--env and --policy are required (or --write-optimum)")
     if args.episodes is not None and args.episodes < 1:
         parser.error(f"--episodes: expected N >= 1, got {args.episodes}")
+    problem = _check_json_out(Path(args.json)) if args.json else None  # before the evaluation: fail at once
+    if problem:
+        print(f"rl_evaluate: --json {args.json}: {problem}", file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
     try:
         if args.policy == "optimum":
@@ -122,13 +130,32 @@ def main(argv: list[str] | None = None) -> int:
         else:
             policy, batched = load_policy(args.policy, args.vecnormalize)
             result = evaluate_policy(policy, args.env, args.episodes, args.split, batched=batched)
-    except (ValueError, KeyError, gym_error()) as exc:
+    except (ValueError, KeyError, TypeError, gym_error()) as exc:  # TypeError: a policy answering in another shape
         print(f"rl_evaluate: {exc}", file=sys.stderr)
         return 2
     print(report(result, time.perf_counter() - t0))
     if args.json:
-        atomic_write_text(Path(args.json), json.dumps(result.summary(), indent=1) + "\n")
+        atomic_write_text(Path(args.json), json.dumps(dict(result.summary(), generator=GENERATOR), indent=1) + "\n")
     return 0
+
+
+#: the mark of a summary this script wrote (``--json``): only such a file is ever replaced
+GENERATOR = "scripts/rl_evaluate.py"
+
+
+def _check_json_out(path: Path) -> str | None:
+    """Why ``--json`` must not be written (a folder, a file this script did not write), or ``None``."""
+    if path.is_dir():
+        return "a folder; expected the JSON file to write"
+    if path.exists():
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            doc = None
+        # an earlier summary: marked, or (before the mark) with a summary's keys
+        if not (isinstance(doc, dict) and (doc.get("generator") == GENERATOR or {"env_id", "split", "scores"} <= set(doc))):
+            return "exists and is not a summary of this script; refusing to replace it (choose another path)"
+    return None
 
 
 def gym_error() -> type[Exception]:

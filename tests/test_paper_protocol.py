@@ -245,3 +245,22 @@ def test_statistics_script_bad_input_is_one_line_and_exit_2(tmp_path: Path, caps
     foreign.write_text('{"mine": 1}')
     assert stats.main(["--configs", str(CI), "--out", str(foreign), "--runs", str(tmp_path / "runs")]) == 2
     assert "refusing to overwrite" in capsys.readouterr().err and foreign.read_text() == '{"mine": 1}'
+
+
+@pytest.mark.parametrize("content, words", [("[1, 2]", "not written by scripts/paper_protocol_stats.py"),
+                                            (b"\xff\xfe{", "not a JSON file of this script"),
+                                            (None, "a folder")])
+def test_the_statistics_script_refuses_an_out_it_did_not_write_before_any_run(tmp_path, capsys, content, words):
+    out = tmp_path / "stats.json"
+    if content is None:
+        out.mkdir()
+    else:
+        out.write_bytes(content.encode() if isinstance(content, str) else content)
+    before = None if content is None else out.read_bytes()
+    code = _stats_script().main(["--configs", "ci", "--repeats", "1", "--out", str(out), "--runs", str(tmp_path / "r"),
+                                 "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and words in err and str(out) in err and "Traceback" not in err, err
+    assert not (tmp_path / "r").exists()
+    if before is not None:
+        assert out.read_bytes() == before

@@ -178,6 +178,26 @@ def test_rl_evaluate_prints_count_ci_and_kinds_and_rejects_bad_policies(capsys, 
     assert err.count("\n") == 1 and "no/such.zip" in err and "Traceback" not in err
 
 
+def test_rl_evaluate_replaces_only_its_own_summary_and_names_a_bad_id(tmp_path, capsys, fresh_cache) -> None:
+    script = _script("rl_evaluate")
+    mine = tmp_path / "mine.json"
+    mine.write_text('{"my": "notes"}\n')
+    args = ["--env", "ShakerForceRL-v1", "--policy", "zero", "--episodes", "2"]
+    for target, words in ((mine, "not a summary of this script"), (tmp_path, "a folder")):
+        assert script.main([*args, "--json", str(target)]) == 2
+        err = capsys.readouterr().err
+        assert words in err and err.count("\n") == 1
+    assert mine.read_text() == '{"my": "notes"}\n'
+    summary = tmp_path / "summary.json"
+    assert script.main([*args, "--json", str(summary)]) == 0
+    assert script.main([*args, "--json", str(summary)]) == 0  # its own: replaced
+    assert json.loads(summary.read_text())["episodes"] == 2
+    capsys.readouterr()
+    assert script.main(["--write-optimum", "--env", "Bogus-v1"]) == 2
+    err = capsys.readouterr().err
+    assert "Bogus-v1" in err and err.count("\n") == 1 and "Traceback" not in err
+
+
 def test_early_stop_and_best_checkpoint_read_the_validation_split_only(monkeypatch) -> None:
     import baselines.rl as rl
 
