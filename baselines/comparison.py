@@ -369,11 +369,39 @@ def run_task(task: Task) -> dict[str, Any]:
     from ilc_trainer.outputs import write_run
 
     cfg = task_config(task)
+    if task.method == "ilc":
+        return _run_trainer_task(task, cfg)
     # The shared run-directory writer: owned, locked, never touching a foreign file. The runner only calls
     # this for a task that is not finished (or with --overwrite), so an earlier try's files are replaced.
     with rundir.open_run(task.run_dir, method=task.method, config=cfg, overwrite=True):
         result = registry.run(task.method, cfg)
         doc = write_run(result, cfg, task.run_dir, figures=cfg.output.figures)
+    return {k: v for k, v in doc.items() if k != "history"}
+
+
+def _run_trainer_task(task: Task, cfg: Any) -> dict[str, Any]:
+    """A trainer task checkpoints every iteration in its run directory, as the CLI's run does, and an
+    interrupted one (same config, same reference) continues from its checkpoint instead of iteration 0:
+    a paper-size iteration costs minutes."""
+    from ilc_trainer import algorithm, rundir
+    from ilc_trainer.checkpoint import CheckpointError
+    from ilc_trainer.outputs import write_run
+
+    manifest = rundir.read_manifest(task.run_dir) or {}
+    resume = (not task.overwrite and manifest.get("method") == "ilc" and manifest.get("status") != "complete"
+              and manifest.get("config_sha256") == rundir.config_hash(cfg)
+              and (Path(task.run_dir) / "checkpoint" / "state.json").is_file())
+    for attempt_resume in ([True, False] if resume else [False]):
+        try:
+            with rundir.open_run(task.run_dir, method="ilc", config=cfg, overwrite=not attempt_resume,
+                                 resume=attempt_resume):
+                result = algorithm.run(cfg, run_dir=task.run_dir, resume=attempt_resume)
+                doc = write_run(result, cfg, task.run_dir, figures=cfg.output.figures)
+            break
+        except CheckpointError:
+            if not attempt_resume:
+                raise
+            # the checkpoint is of another reference (an edited file) or damaged: the task starts afresh
     return {k: v for k, v in doc.items() if k != "history"}
 
 

@@ -353,3 +353,42 @@ def test_a_bad_sweep_definition_names_file_and_key(tmp_path: Path) -> None:
     bad.write_text("configs: ['nothing*.yaml']\nmethods: [ilc]\n")
     with pytest.raises(comparison.CompareError, match="matched no file"):
         comparison.load_sweep(bad)
+
+
+def test_an_interrupted_trainer_task_continues_from_its_checkpoint(tmp_path: Path, monkeypatch) -> None:
+    """A sweep's trainer task wrote no checkpoint and a rerun began again at iteration 0 (for the paper's
+    protocol, minutes per iteration lost). Now it checkpoints, and a rerun resumes to the same result."""
+    import torch
+
+    from ilc_trainer import algorithm, checkpoint
+
+    torch.set_num_threads(1)
+    ci = Path(__file__).resolve().parents[1] / "configs" / "ci.yaml"
+    overrides = ["ilc.max_iterations=3", "ilc.max_unimproved=3", "ilc.train.epochs=20", "output.rerun=off",
+                 "output.figures=false"]
+    whole = comparison.plan([ci], ["ilc"], out_dir=tmp_path / "whole", overrides=overrides)[0]
+    comparison.run_task(whole)
+    expected = [h["rmse_n"] for h in json.loads((Path(whole.run_dir) / "metrics.json").read_text())["history"]]
+
+    task = comparison.plan([ci], ["ilc"], out_dir=tmp_path / "cut", overrides=overrides)[0]
+    original = checkpoint.save
+    calls = []
+
+    def save_then_stop(run_dir, state, config):
+        path = original(run_dir, state, config)
+        calls.append(state.iteration)
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # Ctrl-C right after iteration 2's checkpoint
+        return path
+
+    monkeypatch.setattr(checkpoint, "save", save_then_stop)
+    with pytest.raises(KeyboardInterrupt):
+        comparison.run_task(task)
+    monkeypatch.setattr(checkpoint, "save", original)
+    resumed = []
+    real_run = algorithm.run
+    monkeypatch.setattr(algorithm, "run", lambda cfg, **kw: resumed.append(kw.get("resume")) or real_run(cfg, **kw))
+    comparison.run_task(task)
+    assert resumed == [True]
+    got = [h["rmse_n"] for h in json.loads((Path(task.run_dir) / "metrics.json").read_text())["history"]]
+    assert got == pytest.approx(expected, rel=1e-9, abs=1e-9)
