@@ -1114,8 +1114,8 @@ def load_sweep(path: str | Path) -> SweepDefinition:
     """
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as exc:
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
         raise CompareError(f"{path}: cannot read the sweep definition: {exc}") from None
     known = {"configs", "methods", "repeats", "settings_from", "set", "timesteps"}
     if not isinstance(data, dict):

@@ -15,13 +15,20 @@ if TYPE_CHECKING:
     from ilc_trainer.outputs import RunResult
 
 
+
+def _out_path(text: str) -> Path:
+    """``--out``: a path; an empty one (a shell variable left unset) would silently be the current folder."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty path (it would be the current folder); name the run directory")
+    return Path(text)
+
 def add_common_args(parser: argparse.ArgumentParser, config_required: bool = True) -> None:
     """Add the options every method's CLI accepts."""
     parser.add_argument("--config", required=config_required, type=Path, help="experiment YAML (e.g. configs/exp13.yaml)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="override a config key (dotted, value parsed as YAML); repeatable")
     parser.add_argument("--seed", type=int, default=None, help="override the config's seed")
-    parser.add_argument("--out", type=Path, default=None, help="run directory (default: output.dir or runs/<name>)")
+    parser.add_argument("--out", type=_out_path, default=None, help="run directory (default: output.dir or runs/<name>)")
     parser.add_argument("--overwrite", action="store_true",
                         help="replace the earlier run in the run directory (its files only; never lab/ plays)")
     parser.add_argument("--rerun", choices=["save", "spawn", "connect", "off"], default=None,

@@ -429,7 +429,8 @@ class LabConfig(_Section):
 class OutputConfig(_Section):
     """``output:``: where and how results are written."""
 
-    dir: str | None = Field(None, description="run directory; default runs/<name>")
+    dir: str | None = Field(None, min_length=1, description="run directory; default runs/<name> (an empty "
+                            "string would be the current folder: refused)")
     rerun: Literal["save", "spawn", "connect", "off"] = "save"
     rerun_url: str | None = Field(None, description="gRPC URL for rerun: connect")
     figures: bool = True
@@ -676,7 +677,9 @@ def _model_at(loc: tuple[Any, ...]) -> type[BaseModel] | None:
         if fields is None or part not in fields:
             return None
         ann = fields[part].annotation
-        model = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
+        # ``Section | None`` (an optional block, e.g. reference.window): the section's own fields
+        options = [a for a in typing.get_args(ann) if isinstance(a, type) and issubclass(a, BaseModel)]
+        model = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else options[0] if len(options) == 1 else None
         if model is None:
             return None
     return model

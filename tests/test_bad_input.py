@@ -494,3 +494,18 @@ def test_a_baseline_follows_the_same_rules(tmp_path: Path, capsys: pytest.Captur
     assert "--overwrite" in capsys.readouterr().err
     assert snapshot(tmp_path) == before
     assert twr.main([*args, "--overwrite"]) == 0
+
+
+def test_an_unknown_key_in_an_optional_section_lists_that_sections_keys() -> None:
+    with pytest.raises(ConfigError) as err:
+        load_config(CI, ["reference.window.strat_s=1"])
+    assert "did you mean 'reference.window.start_s'" in str(err.value) and "valid keys here: start_s" in str(err.value)
+
+
+def test_an_empty_out_is_refused_not_taken_for_the_current_folder(tmp_path: Path) -> None:
+    proc = subprocess.run([sys.executable, "-m", "baselines.optimal", "--config", str(CI), "--out", ""],
+                          capture_output=True, text=True, cwd=tmp_path, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert proc.returncode == 2 and "an empty path" in proc.stderr and "Traceback" not in proc.stderr
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(ConfigError, match="output.dir"):
+        load_config(CI, ["output.dir=''"])
