@@ -58,6 +58,12 @@ def run_cli(main: Callable[[], int], resume_hint: str | Callable[[], str | None]
         main: the command's body, returning its exit code.
         resume_hint: what to say after "interrupted" on Ctrl-C (how to resume), or a function giving it.
     """
+    import signal
+
+    def _terminated(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt  # a `kill` or a batch system's stop ends the run as Ctrl-C does (manifest, hint)
+
+    previous = signal.signal(signal.SIGTERM, _terminated) if _main_thread() else None
     try:
         return main()
     except (ConfigError, OSError, ValueError) as exc:  # OSError: unwritable --out, a file in the way, ...
@@ -67,6 +73,15 @@ def run_cli(main: Callable[[], int], resume_hint: str | Callable[[], str | None]
         hint = resume_hint() if callable(resume_hint) else resume_hint
         print("interrupted" + (f"; {hint}" if hint else ""), file=sys.stderr)
         return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
 
 
 #: Reference samples from which the capacity check (one QP, ~0.15 ms a sample on 2 cores) shows a progress bar.

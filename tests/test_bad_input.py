@@ -509,3 +509,23 @@ def test_an_empty_out_is_refused_not_taken_for_the_current_folder(tmp_path: Path
     assert list(tmp_path.iterdir()) == []
     with pytest.raises(ConfigError, match="output.dir"):
         load_config(CI, ["output.dir=''"])
+
+
+def test_a_terminated_run_is_marked_interrupted_and_resumable(tmp_path: Path) -> None:
+    """SIGTERM (a `kill`, a batch system's stop) left the manifest at `running` and said nothing."""
+    import signal
+    import time
+
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "ilc_trainer", "--config", str(CI), "--out", str(out),
+                             "--set", "ilc.max_iterations=200", "--set", "ilc.max_unimproved=200", "--rerun", "off",
+                             "--no-progress"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env={**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"})
+    deadline = time.monotonic() + 240
+    while not (out / "checkpoint" / "state.json").is_file() and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    assert "interrupted; continue with: python -m ilc_trainer --resume" in err
+    assert json.loads((out / rundir.MANIFEST).read_text())["status"] == "interrupted"
