@@ -351,7 +351,11 @@ def _json_default(obj: Any) -> Any:
 
 
 def _worker_init(threads: int = 1) -> None:
-    """Each worker: ``threads`` torch threads (1: the pool provides the parallelism)."""
+    """Each worker: ``threads`` torch threads (1: the pool provides the parallelism), and SIGTERM's default
+    (the CLI's handler, inherited by a fork, would turn a pool's terminate into a KeyboardInterrupt)."""
+    import signal
+
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     try:
         import torch
 
