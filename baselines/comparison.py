@@ -351,11 +351,7 @@ def _json_default(obj: Any) -> Any:
 
 
 def _worker_init(threads: int = 1) -> None:
-    """Each worker: ``threads`` torch threads (1: the pool provides the parallelism), and SIGTERM's default
-    (the CLI's handler, inherited by a fork, would turn a pool's terminate into a KeyboardInterrupt)."""
-    import signal
-
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    """Each worker: ``threads`` torch threads (1: the pool provides the parallelism)."""
     try:
         import torch
 
@@ -432,6 +428,14 @@ def _local_call(fn: TaskFn, task: Task) -> Outcome:
         return Outcome(task, "reused", 0.0, metrics=dict(rec.get("metrics") or {}))
     (Path(task.run_dir) / TASK_FILE).unlink(missing_ok=True)
     return call_task(fn, task)
+
+
+def _pool_worker_init() -> None:
+    """A local pool's worker: one torch thread, and SIGTERM's default (the pool stops its workers with it)."""
+    import signal
+
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    _worker_init(1)
 
 
 def default_jobs() -> int:
@@ -521,7 +525,7 @@ def _execute_local(todo: list[tuple[int, Task]], fn: TaskFn, jobs: int,
     import multiprocessing as mp
 
     # spawn: workers start clean (no inherited torch/OpenMP state or threads)
-    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"), initializer=_worker_init) as pool:
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=mp.get_context("spawn"), initializer=_pool_worker_init) as pool:
         futures = {pool.submit(_local_call, fn, task): (i, task) for i, task in todo}
         for fut in as_completed(futures):
             i, task = futures[fut]
