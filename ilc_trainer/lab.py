@@ -634,13 +634,18 @@ def _refuse_own_file(run: LabRun, path: Path, history: list[dict[str, Any]]) -> 
     Read as a DAQ file, ``predicted.csv`` confirms its own prediction and would raise the level without
     the loop ever seeing the shaker: judged by its bytes (a copy anywhere) and by its place.
     """
-    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    size, raw = path.stat().st_size, None
     for info in history:
         d = run.play_dir(int(info["play"]))
         for name in OWN_FILES:
             own = d / name
-            if own.is_file() and (own.resolve() == path.resolve()
-                                  or hashlib.sha256(own.read_bytes()).hexdigest() == digest):
+            if not own.is_file():
+                continue
+            same = own.resolve() == path.resolve()
+            if not same and own.stat().st_size == size:  # bytes compared only where the sizes agree
+                raw = path.read_bytes() if raw is None else raw
+                same = own.read_bytes() == raw
+            if same:
                 raise LabError(f"{path}: this is {own.relative_to(run.run_dir)}, a file the loop wrote, not a "
                                f"recording: hand in the DAQ's recording of play {history[-1]['play']}")
 
