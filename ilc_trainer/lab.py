@@ -208,21 +208,30 @@ def read_measured(path: Path, fs_hz: float, n_drive: int, n_total: int, moving_m
 
 
 
-def best_lag_samples(measured: np.ndarray, predicted: np.ndarray, max_lag: int,
-                     positive: bool = False) -> tuple[int, float]:
-    """The lag (samples, > 0: the measurement is late) within ``±max_lag`` maximising ``|cross-correlation|``
-    (``positive``: the correlation itself), and its signed correlation: negative where the measurement is
-    the prediction inverted."""
+def lag_correlations(measured: np.ndarray, predicted: np.ndarray, max_lag: int) -> tuple[np.ndarray, np.ndarray]:
+    """The lags ``-max_lag .. max_lag`` (samples, > 0: the measurement is late) and the normalised
+    cross-correlation at each (negative where the measurement is the prediction inverted)."""
     a = measured - measured.mean()
     b = predicted - predicted.mean()
     n = a.size
     size = 1 << int(np.ceil(np.log2(2 * n)))
     xc = np.fft.irfft(np.fft.rfft(a, size) * np.conj(np.fft.rfft(b, size)), size)
     lags = np.concatenate([np.arange(0, max_lag + 1), np.arange(-max_lag, 0)])
-    values = xc[lags % size]
-    i = int(np.argmax(values if positive else np.abs(values)))
     denom = float(np.linalg.norm(a) * np.linalg.norm(b)) or 1.0
-    return int(lags[i]), float(values[i] / denom)
+    return lags, xc[lags % size] / denom
+
+
+def best_lag_samples(measured: np.ndarray, predicted: np.ndarray, max_lag: int,
+                     positive: bool = False) -> tuple[int, float]:
+    """The lag within ``±max_lag`` maximising ``|cross-correlation|`` (``positive``: the correlation itself),
+    and its signed correlation (:func:`lag_correlations`)."""
+    lags, values = lag_correlations(measured, predicted, max_lag)
+    return _best(lags, values, positive)
+
+
+def _best(lags: np.ndarray, values: np.ndarray, positive: bool) -> tuple[int, float]:
+    i = int(np.argmax(values if positive else np.abs(values)))
+    return int(lags[i]), float(values[i])
 
 
 # -- step 3: score ------------------------------------------------------------------------------
@@ -727,9 +736,11 @@ def _check(run: LabRun, k: int, src: str, meas: MeasuredPlay, pred: dict[str, np
     # The wide window (a second either way) only names a clock offset, where it matches clearly better.
     f_n, p_n = meas.force_n[:n], pred_f[:n]
     max_lag = min(int(round(s.max_lag_s * run.fs_hz)), n // 2)
-    lag, lag_corr = best_lag_samples(f_n, p_n, max_lag, positive=True)
-    _, signed_corr = best_lag_samples(f_n, p_n, max_lag)
-    wide_lag, wide_corr = best_lag_samples(f_n, p_n, min(max(int(round(run.fs_hz)), 4 * max_lag), n // 2), positive=True)
+    lags, values = lag_correlations(f_n, p_n, min(max(int(round(run.fs_hz)), 4 * max_lag), n // 2))
+    within = np.abs(lags) <= max_lag
+    lag, lag_corr = _best(lags[within], values[within], positive=True)
+    _, signed_corr = _best(lags[within], values[within], positive=False)
+    wide_lag, wide_corr = _best(lags, values, positive=True)
     corr = float(np.corrcoef(f_n, p_n)[0, 1]) if np.std(f_n) > 0 else 0.0
     inverted = signed_corr < 0 and -signed_corr >= s.min_correlation
     shifted = abs(wide_lag) > max_lag and wide_corr >= s.min_correlation and wide_corr > lag_corr + LAG_MARGIN
