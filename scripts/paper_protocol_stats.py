@@ -337,6 +337,10 @@ def main(argv: list[str] | None = None) -> int:
             for v in variants:
                 res = run_variant(c, v, args.repeats, args.epochs, args.runs, args.null_draws, args.overrides,
                                   progress=not args.quiet, run_repeats=run_repeats)
+                if not res["repeats"]:  # none ran and none is finished (e.g. --run-repeats 0:0 on other runs)
+                    print(f"{name}/{v}: no finished repeat in {args.runs}; its entry in {args.out} is kept as it was",
+                          flush=True)
+                    continue
                 doc["results"] = _latest_results(args.out, doc["results"])  # another process may have added some
                 doc["results"].setdefault(name, {})[v] = res
                 atomic_write_json(args.out, doc)

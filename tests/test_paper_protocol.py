@@ -264,3 +264,18 @@ def test_the_statistics_script_refuses_an_out_it_did_not_write_before_any_run(tm
     assert not (tmp_path / "r").exists()
     if before is not None:
         assert out.read_bytes() == before
+
+
+def test_a_call_with_no_finished_repeat_keeps_the_entry_it_has(tmp_path, capsys):
+    """``--run-repeats 0:0`` where no run is finished (e.g. after a config change) replaced a complete entry
+    with an empty one and then failed with an IndexError."""
+    import json
+
+    out = tmp_path / "stats.json"
+    entry = {"n_repeats": 10, "repeats": [{"seed": 1}], "best_rmse_n": {"mean": 5.9}}
+    out.write_text(json.dumps({"generator": "scripts/paper_protocol_stats.py", "results": {"ci": {"paper": entry}}}))
+    before = out.read_bytes()
+    code = _stats_script().main(["--configs", "ci", "--repeats", "2", "--run-repeats", "0:0", "--out", str(out),
+                                 "--runs", str(tmp_path / "none"), "--quiet"])
+    assert code == 0 and "kept as it was" in capsys.readouterr().out
+    assert out.read_bytes() == before
