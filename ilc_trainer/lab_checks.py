@@ -34,6 +34,7 @@ the corners of the plausibility region around the run's shaker, predicted from t
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -113,6 +114,11 @@ def write_limits(lab_dir: Path, doc: dict[str, Any]) -> None:
     atomic_write_json(lab_dir / LIMITS_NAME, seal(doc))
 
 
+def is_real(value: Any) -> bool:
+    """A finite number as JSON gives it (not a bool, a string or None): what the lab's files hold."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
 def read_limits(lab_dir: Path) -> dict[str, Any] | None:
     """The frozen limits, or ``None`` for a lab folder made before they were frozen."""
     path = lab_dir / LIMITS_NAME
@@ -128,17 +134,13 @@ def read_limits(lab_dir: Path) -> dict[str, Any] | None:
         raise LabError(f"{path}: edited since lab init froze it (its digest no longer matches): the lab's limits "
                        "are what lab init froze; restore the file, or start a new lab folder for other limits")
     positive = ("v_max_v", "stroke_limit_m", "max_refit_pct")
-
-    def real(value: Any) -> bool:
-        return isinstance(value, (int, float)) and not isinstance(value, bool) and bool(np.isfinite(value))
-
-    bad = [key for key in positive if not (real(doc.get(key)) and doc[key] > 0)]
-    if not (real(doc.get("max_refit_latency_s")) and doc["max_refit_latency_s"] >= 0):
+    bad = [key for key in positive if not (is_real(doc.get(key)) and doc[key] > 0)]
+    if not (is_real(doc.get("max_refit_latency_s")) and doc["max_refit_latency_s"] >= 0):
         bad.append("max_refit_latency_s")
     if not isinstance(doc.get("reference_sha256"), str):
         bad.append("reference_sha256")
     shaker = doc.get("shaker")
-    if not (isinstance(shaker, dict) and shaker and all(real(v) for v in shaker.values())):
+    if not (isinstance(shaker, dict) and shaker and all(is_real(v) for v in shaker.values())):
         bad.append("shaker")
     if bad:
         raise LabError(f"{path}: {', '.join(bad)} missing or not what lab init writes: the lab's limits are "

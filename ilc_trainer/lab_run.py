@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -178,13 +177,12 @@ def _read_sealed(path: Path, required: dict[str, Any]) -> dict[str, Any]:
     return doc
 
 
-def _real(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+def _level(v: Any) -> bool:
+    return checks.is_real(v) and 0 < v <= 1
 
 
-_PLAY_FIELDS: dict[str, Any] = {"level": lambda v: _real(v) and 0 < v <= 1,
-                                "drive_sha256": lambda v: isinstance(v, str)}
-_MEASURED_FIELDS: dict[str, Any] = {"rmse_full_level_n": _real, "level": lambda v: _real(v) and 0 < v <= 1,
+_PLAY_FIELDS: dict[str, Any] = {"level": _level, "drive_sha256": lambda v: isinstance(v, str)}
+_MEASURED_FIELDS: dict[str, Any] = {"rmse_full_level_n": checks.is_real, "level": _level,
                                     "sha256": lambda v: isinstance(v, str)}
 
 
