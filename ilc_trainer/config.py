@@ -412,6 +412,11 @@ class LabConfig(_Section):
                                     "1 / (1 - this) times larger")
     max_refit_latency_s: float = Field(0.01, ge=0, le=0.05, allow_inf_nan=False,
                                        description="the refit may move the latency at most this far, s")
+    max_change_from_identified_pct: float = Field(
+        10.0, gt=0, le=60, allow_inf_nan=False,
+        description="a refit that moves a parameter further than this from the identified shaker, %, is reported "
+                    "(the shaker or a sensor gain changed) and the stroke is then planned on the refit's, the identified "
+                    "shaker's and the region's open-loop predictions too (ilc_trainer.lab_plan)")
     abort_force_factor: float = Field(2.0, gt=1, allow_inf_nan=False,
                                       description="the loop stops when a play's measured force peaks beyond this "
                                                   "many times the reference's peak at the play's level")
@@ -419,8 +424,10 @@ class LabConfig(_Section):
                                      description="the loop stops when the measured RMSE (at 100 %) grew by more than "
                                                  "this factor two plays in a row")
     converged_tolerance: float = Field(0.02, gt=0, lt=1, allow_inf_nan=False,
-                                       description="converged: at 100 % the measured RMSE fell by less than this share "
-                                                   "over the last two plays (the noise is then what is left)")
+                                       description="converged: the last three plays at 100 %, their measured RMSE "
+                                                   "steady within this share and no more than it above the best "
+                                                   "play's, and no drift; a rise beyond it is a change "
+                                                   "(ilc_trainer.lab_convergence)")
     train_network: bool = Field(False, description="trainer runs: after each play, train a copy of the run's "
                                 "network on the measured (drive, force) pairs too and report its drive beside the "
                                 "correction (ilc_trainer.lab_network; the correction stays what is played)")

@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 
 from ilc_trainer import lab_checks as checks
+from ilc_trainer import lab_convergence, lab_plan
 from ilc_trainer.lab_checks import LabError, ls_gain, rms_ratio
 from ilc_trainer.lab_network import NETWORK_DRIVE_NAME, NETWORK_PLAYS, learn_plant
 from ilc_trainer.lab_report import status, status_rows, stop_advice, table, write_status  # noqa: F401 (the verbs)
@@ -329,15 +330,20 @@ class Correction:
     displacement_m: np.ndarray
     qp_s: float
     status: str
+    robust_rows: int = 0
 
 
 def correct(run: LabRun, model: ShakerModel, drive_full_v: np.ndarray, force_full_n: np.ndarray,
-            displacement_full_m: np.ndarray, gain: float = 1.0) -> Correction:
+            displacement_full_m: np.ndarray, gain: float = 1.0, plan: Any = None) -> Correction:
     """One QP step from the measured state (all arrays at full level, over drive and covered run-out).
 
     ``gain`` scales the QP's correction (the prediction with it): the limits still hold, the set they
-    allow being convex and containing the measured state.
+    allow being convex and containing the measured state. The planning set ``plan``'s predictions that the
+    step leaves beyond the stroke enter the QP as robust rows (worst first, a few rounds): the drive keeps
+    its level and shaves only where a plausible shaker would leave the stroke.
     """
+    from shaker_env.qp import RobustSystem
+
     n_drive = drive_full_v.size
     horizon = force_full_n.size
     v0 = np.concatenate([drive_full_v, np.zeros(horizon - n_drive)])
@@ -345,44 +351,92 @@ def correct(run: LabRun, model: ShakerModel, drive_full_v: np.ndarray, force_ful
     v_bound = np.concatenate([np.full(n_drive, run.v_max_v), np.zeros(horizon - n_drive)])  # 0 V after the drive
     limit = run.stroke_limit_m()
     terminal = model.simulate(v0).final_state
+    plan = plan or run.planning(model=model)
+    named = {f"corner{i:02d}": (c, True) for i, c in enumerate(plan.corners)} | {
+        name: (m, False) for name, m in plan.open_loop}
+    rows: list[Any] = []
+    taken: set[str] = set()
+    qp_s = 0.0
+    good: tuple[Any, np.ndarray, int] | None = None  # the last solved step: (solution, its x0, rows it had)
+    for round_ in range(lab_plan.ROW_ROUNDS + 1):
+        try:
+            sol, x0 = _step_qp(run, model, target, v_bound, limit, v0, force_full_n, displacement_full_m, terminal,
+                               tuple(rows))
+        except LabError:
+            if not rows:
+                raise
+            break  # the rows cannot all be met: keep the last step; the level then takes the rest
+        qp_s += sol.solve_s + sol.build_s
+        good = (sol, x0, len(rows))
+        drive = np.clip(v0 + gain * sol.correction_v, -run.v_max_v, run.v_max_v)[:n_drive]
+        check = run.check_drive(model, drive, 1.0, drive_full_v, displacement_full_m, plan)
+        stroke = check.stroke_m
+        over = sorted(((peak, name) for name, peak in check.peaks_m.items()
+                       if name in named and name not in taken and peak > lab_plan.CORNER_SHARE * stroke), reverse=True)
+        if not over or len(rows) >= lab_plan.MAX_ROWS or round_ == lab_plan.ROW_ROUNDS:
+            break
+        for _, name in over[:lab_plan.ROWS_PER_ROUND]:
+            m, from_state = named[name]
+            rows.append(RobustSystem(m.linear_twin(), x0 if from_state else None, lab_plan.ROW_SHARE * stroke))
+            taken.add(name)
+    assert good is not None  # the first round has no rows, so it raised or solved
+    sol, x0, used = good
+    drive = np.clip(v0 + gain * sol.correction_v, -run.v_max_v, run.v_max_v)[:n_drive]
+    force = force_full_n + gain * (sol.force_n - force_full_n)
+    disp = displacement_full_m + gain * (sol.displacement_m - x0)
+    return Correction(drive, force, disp, qp_s, sol.certificate["status"], used)
+
+
+def _step_qp(run: LabRun, model: ShakerModel, target: np.ndarray, v_bound: np.ndarray, limit: float,
+             v0: np.ndarray, force_full_n: np.ndarray, displacement_full_m: np.ndarray, terminal: np.ndarray,
+             rows: tuple[Any, ...]) -> tuple[Any, np.ndarray]:
+    """The correction QP from the measured state, and the state it was planned from."""
     x0 = displacement_full_m
     for attempt in range(2):
         try:
             sol = solve_qp(model, target, v_bound, limit, optimise_offset=False, end_at_rest=True,
                            drive_offset_v=v0, force_offset_n=force_full_n, displacement_offset_m=x0,
                            terminal_offset=terminal, drive_weight_n2_per_v2=run.settings.drive_weight,
-                           tolerance=STEP_TOLERANCE, error_variables=False,
+                           tolerance=STEP_TOLERANCE, error_variables=False, robust=rows,
                            limits=run.config.drive_limits(), fs_hz=run.fs_hz)
-            break
+            return sol, x0
         except OptimalSolveError as exc:
-            if attempt:
+            if attempt or rows:
                 raise LabError(f"the correction step failed: {exc}") from None
             # No correction brings the measured state back within the limit (the plant is far from the
             # model): plan from the state clipped to it; the level is then lowered to what the true
             # prediction allows.
             x0 = np.clip(displacement_full_m, -limit, limit)
-    drive = np.clip(v0 + gain * sol.correction_v, -run.v_max_v, run.v_max_v)[:n_drive]
-    force = force_full_n + gain * (sol.force_n - force_full_n)
-    disp = displacement_full_m + gain * (sol.displacement_m - x0)
-    return Correction(drive, force, disp, sol.solve_s + sol.build_s, sol.certificate["status"])
+    raise AssertionError("unreachable")
 
 
 # -- the verbs ----------------------------------------------------------------------------------
-def _write_play(run: LabRun, k: int, level: float, drive_full_v: np.ndarray, force_full_n: np.ndarray,
-                displacement_full_m: np.ndarray, info: dict[str, Any], model: ShakerModel,
-                base_drive_v: np.ndarray | None = None, base_displacement_m: np.ndarray | None = None) -> dict[str, Any]:
-    """Write ``playNN``'s drive (at ``level``), its prediction and ``play.json``; returns the play info.
-
-    The drive first passes the shared check (:meth:`LabRun.check_drive`) on ``model`` and the corners,
-    predicted from the measured state ``base_*`` (full level; none for the first play): a drive that
-    fails is not written. ``model.json`` and ``measured_state.npz`` keep what the check used, so that
-    ``export --play`` repeats it on the same model.
-    """
-    d = run.play_dir(k)
-    check = run.check_drive(model, drive_full_v, level, base_drive_v, base_displacement_m)
+def _checked(run: LabRun, k: int, model: ShakerModel, drive_full_v: np.ndarray, level: float,
+             base_drive_v: np.ndarray | None, base_displacement_m: np.ndarray | None, plan: Any) -> checks.DriveCheck:
+    """The shared check (:meth:`LabRun.check_drive`) of play ``k``'s drive at ``level``; a drive that fails
+    raises :class:`LabError` (whatever chose the level: this check is what a drive must pass to be written)."""
+    check = run.check_drive(model, drive_full_v, level, base_drive_v, base_displacement_m, plan)
     why = checks.passes(check, run.v_max_v)
     if why:
         raise LabError(f"play {k}: {why}; nothing written")
+    return check
+
+
+def _write_play(run: LabRun, k: int, level: float, drive_full_v: np.ndarray, force_full_n: np.ndarray,
+                displacement_full_m: np.ndarray, info: dict[str, Any], model: ShakerModel,
+                base_drive_v: np.ndarray | None = None, base_displacement_m: np.ndarray | None = None,
+                plan: Any = None) -> dict[str, Any]:
+    """Write ``playNN``'s drive (at ``level``), its prediction and ``play.json``; returns the play info.
+
+    The drive first passes the shared check (:func:`_checked`) on ``model`` and the planning set ``plan``
+    (:mod:`ilc_trainer.lab_plan`; default: the region frozen at ``lab init``), predicted from the measured
+    state ``base_*`` (full level; none for the first play): a drive that fails is not written.
+    ``model.json`` (with the planning set) and ``measured_state.npz`` keep what the check used, so that
+    ``export --play`` repeats it.
+    """
+    d = run.play_dir(k)
+    plan = plan or run.planning()
+    check = _checked(run, k, model, drive_full_v, level, base_drive_v, base_displacement_m, plan)
     d.mkdir(parents=True, exist_ok=True)
     drive = level * drive_full_v
     predicted_peak = level * float(np.max(np.abs(displacement_full_m)))
@@ -390,7 +444,8 @@ def _write_play(run: LabRun, k: int, level: float, drive_full_v: np.ndarray, for
     tp = np.arange(force_full_n.size) / run.fs_hz
     atomic_write_csv(d / "predicted.csv", {"t_s": tp, "force_n": level * force_full_n,
                                            "displacement_m": level * displacement_full_m})
-    atomic_write_json(d / MODEL_NAME, {"params": model.params.to_dict(), "fs_hz": run.fs_hz})
+    atomic_write_json(d / MODEL_NAME, {"params": model.params.to_dict(), "fs_hz": run.fs_hz,
+                                       "planning": plan.to_dict()})
     atomic_savez(d / STATE_NAME, base_drive_v=np.zeros(0) if base_drive_v is None else base_drive_v,
                  base_displacement_m=np.zeros(0) if base_displacement_m is None else base_displacement_m)
     atomic_write_csv(d / "drive.csv", {"t_s": t, "voltage_v": drive})
@@ -413,18 +468,27 @@ def check_play_file(run_dir: str | Path, k: int, drive_v: np.ndarray) -> checks.
     d = run.play_dir(k)
     info = read_play(run, k)
     try:
-        model = ShakerModel(ShakerParams.from_dict(_read_json(d / MODEL_NAME)["params"]), fs_hz=run.fs_hz,
-                            stroke_mode="ignore")
+        doc = _read_json(d / MODEL_NAME)
+        model = ShakerModel(ShakerParams.from_dict(doc["params"]), fs_hz=run.fs_hz, stroke_mode="ignore")
+        plan = _play_plan(run, doc)
         with np.load(d / STATE_NAME) as state:
             base_drive, base_disp = np.asarray(state["base_drive_v"]), np.asarray(state["base_displacement_m"])
-    except (OSError, KeyError, ValueError) as exc:
+    except (OSError, KeyError, ValueError, TypeError) as exc:
         raise LabError(f"{d}: the play's model or measured state cannot be read ({exc}); it cannot be checked") from None
     level = float(info["level"])
-    check = run.check_drive(model, np.asarray(drive_v) / level, level, base_drive, base_disp)
+    check = run.check_drive(model, np.asarray(drive_v) / level, level, base_drive, base_disp, plan)
     why = checks.passes(check, run.v_max_v, exported=True)
     if why:
         raise LabError(f"play {k}: {why}")
     return check
+
+
+def _play_plan(run: LabRun, model_doc: dict[str, Any]) -> Any:
+    """The planning set a play's ``model.json`` recorded (a play written before it was kept: the frozen region)."""
+    planning = model_doc.get("planning")
+    if not isinstance(planning, dict):
+        return run.planning()
+    return lab_plan.planning_from_dict(planning, run.model, run.config.robust_models(run.model))
 
 
 def init(run_dir: str | Path, level: float | None = None, overrides: list[str] | tuple[str, ...] = ()) -> dict[str, Any]:

@@ -50,7 +50,7 @@ from shaker_env.params import ShakerParams
 SET_SECTIONS: tuple[str, ...] = ("lab", "output", "daq")
 #: ``lab.*`` keys frozen at ``lab init`` (``lab/limits.json``); ``lab next --set`` refuses them
 FROZEN_LAB_KEYS: tuple[str, ...] = ("v_max", "stroke_margin_m", "max_refit_pct", "max_refit_latency_s",
-                                     "sensor_tolerance")
+                                     "sensor_tolerance", "max_change_from_identified_pct")
 LIMITS_NAME = "limits.json"
 #: a channel with at most this many distinct values is dead or quantised beyond use
 MIN_LEVELS = 8
@@ -106,7 +106,8 @@ def limits_document(params: ShakerParams, reference_sha256: str, v_max_v: float,
             "stroke_margin_m": float(settings.stroke_margin_m), "stroke_limit_m": float(stroke_limit_m),
             "max_refit_pct": float(settings.max_refit_pct),
             "max_refit_latency_s": float(settings.max_refit_latency_s),
-            "sensor_tolerance": float(settings.sensor_tolerance)}
+            "sensor_tolerance": float(settings.sensor_tolerance),
+            "max_change_from_identified_pct": float(settings.max_change_from_identified_pct)}
 
 
 def write_limits(lab_dir: Path, doc: dict[str, Any]) -> None:
@@ -396,13 +397,15 @@ def plausibility_models(params: ShakerParams, max_pct: float, fs_hz: float) -> l
 
 def drive_check(model: ShakerModel, corners: list[ShakerModel], drive_v: np.ndarray, level: float,
                 base_drive_v: np.ndarray, base_displacement_m: np.ndarray, n_runout: int, v_max_v: float,
-                limit_m: float) -> DriveCheck:
+                limit_m: float, open_loop: list[tuple[str, ShakerModel]] | tuple = ()) -> DriveCheck:
     """The peak voltage and displacements of ``level x drive_v`` predicted from a measured state.
 
     The prediction on each model ``M`` is ``level (x_base + M (drive - base))`` over the drive, the recorded
     run-out and ``n_runout`` more samples: ``x_base`` is the displacement the play of ``base_drive_v``
     measured (both at full level; zeros for the offline drive's first play, whose prediction is then the
-    model's own). Nothing is clipped or scaled here; the caller lowers the level or refuses.
+    model's own). On each ``open_loop`` model it is ``level M drive`` from rest: what that shaker does if the
+    measured state is wrong by a sensor's gain (:mod:`ilc_trainer.lab_plan`). Nothing is clipped or scaled
+    here; the caller lowers the level or refuses.
     """
     horizon = max(base_displacement_m.size, drive_v.size) + n_runout
     delta = np.zeros(horizon)
@@ -414,6 +417,11 @@ def drive_check(model: ShakerModel, corners: list[ShakerModel], drive_v: np.ndar
     for name, m in [("model", model), *((f"corner{i:02d}", c) for i, c in enumerate(corners))]:
         x = base + m.linear_twin().simulate(delta).displacement_m
         peaks[name] = level * float(np.max(np.abs(x)))
+    if open_loop:
+        whole = np.zeros(horizon)
+        whole[:drive_v.size] = drive_v
+        for name, m in open_loop:
+            peaks[name] = level * float(np.max(np.abs(m.linear_twin().simulate(whole).displacement_m)))
     return DriveCheck(level * float(np.max(np.abs(drive_v))), peaks, limit_m, model.params.stroke_m)
 
 
@@ -455,6 +463,6 @@ def passes(check: DriveCheck, v_max_v: float, exported: bool = False) -> str | N
                 f"(planned limit {100 * check.limit_m:.2f} cm)")
     name, worst = check.worst
     if worst > check.stroke_m * 0.999 * (1 + 1e-9):
-        return (f"the drive is predicted to reach {100 * worst:.2f} cm on {name} of the plausibility region "
-                f"(stroke {100 * check.stroke_m:g} cm)")
+        where = name if "open loop" in name else f"{name} of the plausibility region"
+        return f"the drive is predicted to reach {100 * worst:.2f} cm on {where} (stroke {100 * check.stroke_m:g} cm)"
     return None

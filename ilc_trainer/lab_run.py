@@ -73,26 +73,45 @@ class LabRun:
 
     @property
     def sensor_tolerance(self) -> float:
-        """``lab.sensor_tolerance`` as frozen at ``lab init`` (a lab folder frozen before it: the setting)."""
-        if self.limits is not None and "sensor_tolerance" in self.limits:
-            return float(self.limits["sensor_tolerance"])
-        return float(self.settings.sensor_tolerance)
+        """``lab.sensor_tolerance`` as frozen at ``lab init``."""
+        return self.frozen("sensor_tolerance")
+
+    def frozen(self, key: str) -> float:
+        """A ``lab.*`` value as frozen at ``lab init`` (a lab folder frozen before that key: the setting)."""
+        if self.limits is not None and key in self.limits:
+            return float(self.limits[key])
+        return float(getattr(self.settings, key))
+
+    @property
+    def max_refit_pct(self) -> float:
+        """``lab.max_refit_pct`` as frozen: the plausibility region's half-width around the run's shaker, %."""
+        return self.frozen("max_refit_pct")
 
     def corners(self) -> list[ShakerModel]:
-        """The models every play is checked on besides the loop's own: the corners of the plausibility region
-        around the run's shaker (``lab.max_refit_pct``) and of the offline drive's robust region."""
-        pct = float(self.limits["max_refit_pct"]) if self.limits else self.settings.max_refit_pct
-        return checks.plausibility_models(self.model.params, pct, self.fs_hz) + self.config.robust_models(self.model)
+        """The shakers a measurement may come from: the corners of the plausibility region around the run's
+        shaker (``lab.max_refit_pct``) and of the offline drive's robust region."""
+        return checks.plausibility_models(self.model.params, self.max_refit_pct, self.fs_hz) + \
+            self.config.robust_models(self.model)
+
+    def planning(self, region: Any = None, model: ShakerModel | None = None, departed: bool = False) -> Any:
+        """The planning set (:func:`ilc_trainer.lab_plan.planning_set`); default: the region frozen at ``lab init``."""
+        from ilc_trainer import lab_plan
+
+        region = region or lab_plan.initial_region(self.model.params, self.max_refit_pct)
+        return lab_plan.planning_set(region, self.model, model or self.model, departed,
+                                     self.config.robust_models(self.model))
 
     def check_drive(self, model: ShakerModel, drive_v: np.ndarray, level: float,
                     base_drive_v: np.ndarray | None = None,
-                    base_displacement_m: np.ndarray | None = None) -> checks.DriveCheck:
-        """The shared check of a play's drive (:func:`ilc_trainer.lab_checks.drive_check`) on this run's limits."""
+                    base_displacement_m: np.ndarray | None = None, plan: Any = None) -> checks.DriveCheck:
+        """The shared check of a play's drive (:func:`ilc_trainer.lab_checks.drive_check`) on this run's limits
+        and the planning set ``plan`` (default: :meth:`planning`)."""
         zeros = np.zeros(0)
-        return checks.drive_check(model, self.corners(), drive_v, level,
+        plan = plan or self.planning()
+        return checks.drive_check(model, plan.corners, drive_v, level,
                                   zeros if base_drive_v is None else base_drive_v,
                                   zeros if base_displacement_m is None else base_displacement_m,
-                                  self.n_runout, self.v_max_v, self.stroke_limit_m())
+                                  self.n_runout, self.v_max_v, self.stroke_limit_m(), plan.open_loop)
 
     def reference_sha256(self) -> str:
         """The content hash of the reference as the loop scores it (the trainer's checkpoint hash)."""

@@ -9,6 +9,7 @@ flexible base) the best drive is the convex quadratic programme::
                 |V0_i + dV_i| <= v_max,   |x_i| <= stroke
                 z_n = -z0_n                                (end at rest, optional)
                 |x^p_i| <= stroke for every robust system p (same drive, its own states)
+                |x0^q_i + x^q_i(dV)| <= stroke_q for every robust system q planned from a measured state
 
 With no offsets (``V0 = F0 = x0 = 0``) and ``lambda = 0`` this is *the constrained optimum*: the
 physical limit of the shaker for that reference. With offsets it is a correction step from a measured
@@ -73,6 +74,21 @@ def _peak_with_runout(model: ShakerModel, drive_v: np.ndarray) -> float:
 
     sim, tail = simulate_with_runout(model.linear_twin(), drive_v)
     return max(float(np.max(np.abs(sim.displacement_m))), tail.peak_displacement_m)
+
+
+@dataclass(frozen=True)
+class RobustSystem:
+    """A robust system with its own bound and, optionally, planned from a measured state.
+
+    With ``displacement_offset_m`` its displacement is ``x0^q + x^q(dV)``: the correction alone moves it from
+    the state a play measured (the lab loop's corners around a measurement). Without, it is driven from rest
+    by the whole drive ``V0 + dV`` (an open-loop prediction), as a bare :class:`LinearDynamics` in ``robust``
+    is. ``stroke_m`` is its bound (``None``: the QP's).
+    """
+
+    system: Any
+    displacement_offset_m: np.ndarray | None = None
+    stroke_m: float | None = None
 
 
 class OptimalSolveError(RuntimeError):
@@ -196,7 +212,8 @@ def build_qp(system: LinearDynamics, reference_n: np.ndarray, v_max_v: float, st
         displacement_offset_m: ``x0``, the displacement for ``V0`` (default 0).
         terminal_offset: the state ``V0`` leaves the system in (default 0), unscaled.
         drive_weight_n2_per_v2: ``lambda``, the weight of ``sum dV^2`` (N^2/V^2; 0: none).
-        robust: further systems whose displacement under ``V0 + dV`` (from rest) must stay within the stroke.
+        robust: further systems whose displacement under ``V0 + dV`` (from rest) must stay within the stroke,
+            or :class:`RobustSystem` entries (their own bound; optionally from a measured state, under ``dV``).
         error_variables: keep the scaled force errors as variables (see :class:`QPProblem`); without them
             the KKT system is smaller and the solve faster (about 15 % on a lab step), for the same
             minimiser, but the solver's relative gap no longer measures the error itself.
@@ -232,7 +249,8 @@ def build_qp(system: LinearDynamics, reference_n: np.ndarray, v_max_v: float, st
     i_v, i_z, i_e = 0, n, n + n_z
     i_b = i_e + (n if error_variables else 0)
     n_main = i_b + (1 if optimise_offset else 0)
-    chains = [_chain(r, n) for r in robust]
+    robust_rows = [r if isinstance(r, RobustSystem) else RobustSystem(r) for r in robust]
+    chains = [_chain(r.system, n) for r in robust_rows]
     offsets = [n_main]
     for ch in chains:
         offsets.append(offsets[-1] + ch[4].size * n)
@@ -267,11 +285,12 @@ def build_qp(system: LinearDynamics, reference_n: np.ndarray, v_max_v: float, st
         sel = sp.csr_matrix((np.ones(rest.size), (np.arange(rest.size), n_z - k + rest)), shape=(rest.size, n_z))
         eq_blocks.append(place(sel, i_z, rest.size))
         eq_rhs.append(term[rest] / scales[rest])
-    for ch, col in zip(chains, offsets[:-1]):
+    for ch, col, row in zip(chains, offsets[:-1], robust_rows):
         zb, vb = ch[0], ch[1]
         eq_blocks.append(place(zb, col, zb.shape[0]) - place(vb, i_v, zb.shape[0]))
-        # the robust systems start from rest under the whole drive V0 + dV: V0's part is a constant
-        eq_rhs.append(vb @ v0)
+        # an open-loop robust system starts from rest under the whole drive V0 + dV (V0's part a constant);
+        # one planned from a measured state moves from it under dV alone
+        eq_rhs.append(vb @ v0 if row.displacement_offset_m is None else np.zeros(zb.shape[0]))
     a_eq = sp.vstack(eq_blocks, format="csc")
     b_eq = np.concatenate(eq_rhs)
     n_eq = a_eq.shape[0]
@@ -281,10 +300,12 @@ def build_qp(system: LinearDynamics, reference_n: np.ndarray, v_max_v: float, st
     sel_x = place(c_x_rows, i_z, n)
     ineq = [sel_v, -sel_v, sel_x, -sel_x]
     rhs = [v_max - v0, v_max + v0, stroke_m - x0, stroke_m + x0]
-    for ch, col in zip(chains, offsets[:-1]):
+    for ch, col, row in zip(chains, offsets[:-1], robust_rows):
         rows = place(sp.kron(eye_n, sp.csr_matrix(ch[3][None, :]), format="csr"), col, n)
         ineq += [rows, -rows]
-        rhs += [np.full(n, stroke_m), np.full(n, stroke_m)]
+        bound = stroke_m if row.stroke_m is None else float(row.stroke_m)
+        xq = _as_signal(row.displacement_offset_m, n, "RobustSystem.displacement_offset_m")
+        rhs += [bound - xq, bound + xq]
     if limits is not None and limits.max_slew_v_per_s is not None:
         # |V_{i+1} - V_i| <= slew / fs on the whole drive V0 + dV
         d = slew_rows(n)
