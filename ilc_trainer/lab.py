@@ -330,7 +330,7 @@ class Correction:
     displacement_m: np.ndarray
     qp_s: float
     status: str
-    robust_rows: int = 0
+    robust_rows: list[str] = field(default_factory=list)
 
 
 def correct(run: LabRun, model: ShakerModel, drive_full_v: np.ndarray, force_full_n: np.ndarray,
@@ -357,7 +357,7 @@ def correct(run: LabRun, model: ShakerModel, drive_full_v: np.ndarray, force_ful
     rows: list[Any] = []
     taken: set[str] = set()
     qp_s = 0.0
-    good: tuple[Any, np.ndarray, int] | None = None  # the last solved step: (solution, its x0, rows it had)
+    good: tuple[Any, np.ndarray, list[str]] | None = None  # the last solved step: its solution, x0 and rows
     for round_ in range(lab_plan.ROW_ROUNDS + 1):
         try:
             sol, x0 = _step_qp(run, model, target, v_bound, limit, v0, force_full_n, displacement_full_m, terminal,
@@ -367,7 +367,7 @@ def correct(run: LabRun, model: ShakerModel, drive_full_v: np.ndarray, force_ful
                 raise
             break  # the rows cannot all be met: keep the last step; the level then takes the rest
         qp_s += sol.solve_s + sol.build_s
-        good = (sol, x0, len(rows))
+        good = (sol, x0, sorted(taken))
         drive = np.clip(v0 + gain * sol.correction_v, -run.v_max_v, run.v_max_v)[:n_drive]
         check = run.check_drive(model, drive, 1.0, drive_full_v, displacement_full_m, plan)
         stroke = check.stroke_m
@@ -643,29 +643,63 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
         network_drives = network_info.pop("drives", None)
         network_info["wall_s"] = time.perf_counter() - t_net
 
+    # 4c: what the next play is planned on (ilc_trainer.lab_plan): the worst plausible reading, never the
+    # refit alone (a sensitivity typo moves the refit and the measured state together)
+    dep_name, dep_pct = lab_plan.departure(model.params, run.model.params)
+    departed = abs(dep_pct) > run.frozen("max_change_from_identified_pct")
+    corroborated = disp_meas is not None or "voltage_v" in meas.reading.get("columns", {})
+    region, region_why = lab_plan.next_region(run.model.params, _play_plan(run, _model_doc(d)).region, refit_info,
+                                              level, corroborated, run.max_refit_pct)
+    plan = run.planning(region, model, departed)
+    metrics["departure"] = {"parameter": dep_name, "change_pct": dep_pct, "departed": departed}
+    metrics["model_params_pct"] = {name: 100.0 * (getattr(model.params, name) / getattr(run.model.params, name) - 1.0)
+                                   for name in lab_plan.SHORT}
+    if departed:
+        metrics["warnings"].append(lab_plan.departure_message(dep_name, dep_pct))
+
     # 5: correct, at full level
     t_qp0 = time.perf_counter()
     drive_full = drive / level
     force_full = meas.force_n / level
     if disp_meas is not None:
-        disp_full = estimate_full = disp_meas / level
+        estimate_full = disp_meas / level
+        # where the displacement reads less than the force's motion, one of the two reads low: plan on the larger
+        disp_full = estimate_full * max(1.0, 1.0 / metrics["sensor_gain"]) if metrics["sensor_gain"] > 0 else estimate_full
     else:
         # the estimate inherits the force sensor's sensitivity: planned as if it read up to the tolerance low
         estimate_full = estimate_displacement(model, _padded(drive_full, horizon), force_full)
         disp_full = estimate_full / (1.0 - run.sensor_tolerance)
+    peak_now = level * float(np.max(np.abs(estimate_full)))
+    metrics["stroke_exceeded"] = bool(peak_now > run.model.params.stroke_m)
+    previous = history[-2].get("measured", {}) if len(history) > 1 else {}
+    checks.check_stroke_repeat(src, k, peak_now, run.model.params.stroke_m, bool(previous.get("stroke_exceeded")))
     # The gain: halved (down to lab.min_gain) once a play no longer improves the measured error by 5 %.
     gain_step = float(info.get("gain", s.learning_gain))
     prev = history[-2].get("measured") if len(history) > 1 else None
     if prev is not None and metrics["rmse_full_level_n"] > 0.95 * float(prev["rmse_full_level_n"]):
         gain_step = max(s.min_gain, 0.5 * gain_step)
-    corr_step = correct(run, model, drive_full, force_full, disp_full, gain_step)
+    corr_step = correct(run, model, drive_full, force_full, disp_full, gain_step, plan)
     t_qp = time.perf_counter() - t_qp0
 
-    # 6: the next level, then the shared check on the model and the corners (lowering it where needed)
+    # 6: the next level (a change lowers it), then the shared check on the planning set (lowering it where needed)
     new_level, reasons = _next_level(run, k, level, estimate_full, pred_err)
-    next_check = run.check_drive(model, corr_step.drive_v, new_level, drive_full, disp_full)
+    if region_why:
+        reasons.append(region_why)
+    if corr_step.robust_rows:
+        reasons.append(f"the correction keeps {', '.join(corr_step.robust_rows)} within the stroke too (robust rows "
+                       "in the QP)")
+    verdict = _convergence(run, history, metrics, model, peak_now, float(info.get("predicted_peak_displacement_m", 0)))
+    metrics.update(verdict)
+    for key in ("drift", "change"):
+        if verdict[key]:
+            metrics["warnings"].append(verdict[key]["message"])
+    if verdict["change"] and new_level > s.first_level:
+        new_level = s.first_level
+        reasons.append(f"level lowered to {new_level:.0%} (lab.first_level): {verdict['change']['message']}")
+    next_check = run.check_drive(model, corr_step.drive_v, new_level, drive_full, disp_full, plan)
     new_level = _lowered(run, next_check, new_level, reasons)
-    metrics.update(_convergence(run, history, metrics, model))
+    # whatever chose the level, the drive is written only if it passes the shared check: checked before any write
+    _checked(run, k + 1, model, corr_step.drive_v, new_level, drive_full, disp_full, plan)
     metrics["step_s"] = (t_checks - t_start) + t_qp
     metrics["qp_s"] = corr_step.qp_s
     metrics["next_s"] = time.perf_counter() - t_start  # the whole step but its writing: refit, network, optimum too
@@ -689,8 +723,9 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
                                                      verdict=play_verdict(metrics, run.run_dir))))
     nxt = _write_play(run, k + 1, new_level, corr_step.drive_v, corr_step.force_n, corr_step.displacement_m,
                       {"source": f"correction of play {k}", "model": "refit" if refit_info.get("used") else "nominal",
-                       "reasons": reasons, "qp_status": corr_step.status, "gain": gain_step}, model,
-                      drive_full, disp_full)
+                       "reasons": reasons, "qp_status": corr_step.status, "gain": gain_step,
+                       "region": region.describe(run.model.params)}, model,
+                      drive_full, disp_full, plan)
     write_status(run)
     return {"already": False, "play": k, "measured": metrics, "refit": refit_info, "next": nxt}
 
@@ -872,26 +907,46 @@ def _measured_force(run: LabRun, k: int) -> np.ndarray:
     return force
 
 
-def _convergence(run: LabRun, history: list[dict[str, Any]], metrics: dict[str, Any],
-                 model: ShakerModel) -> dict[str, Any]:
-    """The current model's own optimum, the measured RMSE's ratio to it, and whether the loop has converged.
+def _model_doc(d: Path) -> dict[str, Any]:
+    """A play's ``model.json`` (empty for a play written before it was kept)."""
+    return _read_json(d / MODEL_NAME) if (d / MODEL_NAME).is_file() else {}
 
-    Converged: three plays at full level (:data:`CONVERGED_LEVEL`) in a row whose measured RMSE fell by less
-    than ``lab.converged_tolerance`` over the last two (what is left is the noise and the model's mismatch).
-    """
+
+def _records(history: list[dict[str, Any]]) -> list[lab_convergence.PlayRecord]:
+    """The measured plays as the convergence rule reads them."""
+    out = []
+    for h in history:
+        m = h.get("measured")
+        if m is None:
+            continue
+        pct = m.get("model_params_pct")
+        if not isinstance(pct, dict):  # a play measured before the loop kept it: its refit, if used
+            refit = m.get("refit", {})
+            pct = {k: float(v) for k, v in refit.get("changes_pct", {}).items()} if refit.get("used") else {}
+        out.append(lab_convergence.PlayRecord(int(h["play"]), float(h["level"]), float(m["rmse_full_level_n"]),
+                                              pct, m.get("peak_now_m"), h.get("predicted_peak_displacement_m")))
+    return out
+
+
+def _convergence(run: LabRun, history: list[dict[str, Any]], metrics: dict[str, Any], model: ShakerModel,
+                 peak_now_m: float, predicted_peak_m: float) -> dict[str, Any]:
+    """The current model's own optimum, the measured RMSE's ratio to it, drift, change and convergence
+    (:mod:`ilc_trainer.lab_convergence`: one rule)."""
     optimum = model_optimum_rmse_n(run, model)
-    series = [(float(h["level"]), float(h["measured"]["rmse_full_level_n"])) for h in history[:-1] if "measured" in h]
-    series.append((float(metrics["level"]), float(metrics["rmse_full_level_n"])))
-    last = series[-3:]
-    # at full level, less what the corners' check may take off where the stroke binds (a few 0.1 %)
-    converged = (len(last) == 3 and all(lv >= CONVERGED_LEVEL for lv, _ in last)
-                 and last[-1][1] >= (1.0 - run.settings.converged_tolerance) * min(last[0][1], last[1][1]))
+    metrics["peak_now_m"] = peak_now_m
+    records = _records(history[:-1]) + [lab_convergence.PlayRecord(
+        int(history[-1]["play"]), float(metrics["level"]), float(metrics["rmse_full_level_n"]),
+        metrics["model_params_pct"], peak_now_m, predicted_peak_m)]
+    tol = run.settings.converged_tolerance
+    drift = lab_convergence.drift(records, tol)
+    change = lab_convergence.change(records, tol)
     return {"model_optimum_rmse_n": optimum, "ratio_to_model_optimum": metrics["rmse_full_level_n"] / optimum
-            if optimum > 0 else None, "converged": bool(converged)}
+            if optimum > 0 else None, "drift": drift, "change": change,
+            "converged": lab_convergence.converged(records, tol, drift is not None, change is not None)}
 
 
 #: a play at this level or above counts as full level for convergence
-CONVERGED_LEVEL = 0.99
+CONVERGED_LEVEL = lab_convergence.CONVERGED_LEVEL
 #: the current model's optimum is solved again only when a parameter moved more than this (relative)
 OPTIMUM_REUSE_REL = 0.01
 OPTIMUM_NAME = "optimum.json"

@@ -24,6 +24,7 @@ check                        refuses
                              by ``lab.abort_rmse_growth`` two plays in a row
 :func:`check_sensors_agree`  a displacement that is not the force's double integral within
                              ``lab.sensor_tolerance`` (a wrong sensitivity of either sensor)
+:func:`check_stroke_repeat`  a second play in a row beyond the stroke (the first one lowered the level)
 ===========================  ====================================================================================
 
 :func:`drive_check` is the one check every drive the loop writes passes (and ``export --play N``
@@ -361,6 +362,15 @@ def check_abort(source: str, force_n: np.ndarray, target_at_level_n: np.ndarray,
         raise LabError(f"{source}: the measured RMSE grew two plays in a row ({r[0]:.4g} -> {r[1]:.4g} -> {r[2]:.4g} N "
                        f"at 100 %, each by more than lab.abort_rmse_growth {growth:g}): the loop stops here; the model "
                        "does not describe this shaker: identify it again")
+
+
+def check_stroke_repeat(source: str, k: int, peak_m: float, stroke_m: float, previous_exceeded: bool) -> None:
+    """Refuse to go on after a second play in a row beyond the stroke: the first lowered the level, and the
+    shaker still hit its end stops (the set-up changed, or the displacement is read wrong)."""
+    if peak_m > stroke_m and previous_exceeded:
+        raise LabError(f"{source}: play {k} reached {100 * peak_m:.2f} cm, beyond the {100 * stroke_m:g} cm stroke, "
+                       "after the previous play did too at a lowered level: the loop stops here; check the shaker's "
+                       "suspension and mounting and the displacement reading before playing again")
 
 
 # -- the drive check ---------------------------------------------------------------------------

@@ -11,8 +11,8 @@ and ``eps`` wander within their uncertainty from play to play).
 - **Change**: a play at full level whose RMSE rose beyond ``lab.converged_tolerance`` over both the
   previous play's and the best play's: something changed between two plays (the suspension, the
   mounting, a sensor). The next level is lowered to ``lab.first_level``.
-- **Converged**: the last three plays at full level, their RMSE steady within the tolerance (largest over
-  smallest), the latest no higher than the best full-level play's by more than it, and neither drift
+- **Converged**: the last three plays at full level, their RMSE steady within the tolerance (from each
+  play to the next), the latest no higher than the best full-level play's by more than it, and neither drift
   nor change. Never below full level: a loop held at 50 % has not converged, whatever its RMSE does.
 """
 
@@ -117,4 +117,5 @@ def converged(records: list[PlayRecord], tolerance: float, drifting: bool, chang
         return False
     rmse = [r.rmse_full_level_n for r in last]
     best = min(r.rmse_full_level_n for r in records if r.level >= CONVERGED_LEVEL)
-    return max(rmse) <= (1 + tolerance) * min(rmse) and rmse[-1] <= (1 + tolerance) * best
+    steady = all(abs(b / a - 1.0) <= tolerance for a, b in zip(rmse, rmse[1:]))
+    return steady and rmse[-1] <= (1 + tolerance) * best

@@ -12,10 +12,10 @@ prediction                     on
 =============================  ==========================================================================
 from the measured state        the loop's model (within the planned limit, the stroke less the margin)
 ``x_base + M (V - V_base)``    and the corners of the current region (within 0.999 of the stroke)
-open loop ``M V`` from rest    the identified model (the run's shaker file) always: if the sensors read
-                               low, the shaker is the one identified; and, where the refit departs from
-                               it by more than ``lab.max_change_from_identified_pct``, the refit and the
-                               region's corners too (0.999 of the stroke)
+open loop ``M V`` from rest    where the refit departs from the identified model by more than
+                               ``lab.max_change_from_identified_pct``: the identified model (the run's
+                               shaker file: if the sensors read low, the shaker is the one identified), the
+                               refit and the region's corners (0.999 of the stroke)
 =============================  ==========================================================================
 
 The region (:class:`Region`) starts as ``lab.max_refit_pct`` around the identified model (frozen in
@@ -120,6 +120,9 @@ def next_region(identified: ShakerParams, current: Region, refit: dict[str, Any]
     width = max(REGION_MIN_PCT, *(300.0 * float(sigma.get(n, 0.0)) for n in PERTURBED_FIELDS))
     width = min(width, float(max_refit_pct))
     region = Region(fit, width, None if corroborated else identified)
+    if current.center != identified and current.half_width_pct <= width + 1e-9 and \
+            (current.include is None) == (region.include is None):
+        return region, None  # narrowed before: it follows the refit
     why = (f"region narrowed to {region.describe(identified)} (play at {level:.0%} confirmed the refit within "
            f"{float(refit['nrmse_fit']):.3f}" + ("" if corroborated else "; no displacement sensor or loopback "
                                                   "corroborates it, so the identified shaker stays inside") + ")")
@@ -155,14 +158,14 @@ class PlanningSet:
 
 def planning_set(region: Region, identified: ShakerModel, model: ShakerModel, departed: bool,
                  robust: list[ShakerModel]) -> PlanningSet:
-    """The region's corners (plus the offline drive's robust corners) from the measured state, and the
-    open-loop models: the identified one always, the refit and the corners where the refit ``departed``."""
+    """The region's corners (plus the offline drive's robust corners) from the measured state, and, where the
+    refit ``departed`` from the identified model, the open-loop models: the identified one, the refit, the corners."""
     n_region = 2 ** len(PERTURBED_FIELDS)
     corners = [ShakerModel(p, fs_hz=identified.fs_hz, stroke_mode="ignore", base=identified.base)
                for p in region.corner_params()] + list(robust)
-    open_loop: list[tuple[str, ShakerModel]] = [("identified (open loop)", identified)]
+    open_loop: list[tuple[str, ShakerModel]] = []
     if departed:
-        open_loop.append(("refit (open loop)", model))
+        open_loop = [("identified (open loop)", identified), ("refit (open loop)", model)]
         open_loop += [(f"corner{i:02d} (open loop)", c) for i, c in enumerate(corners[:n_region])]
     return PlanningSet(region, corners, open_loop)
 

@@ -27,6 +27,7 @@ def status_rows(run: LabRun) -> list[dict[str, Any]]:
             "prediction_error": m.get("prediction_error"), "reasons": info.get("reasons", []),
             "model_optimum_rmse_n": m.get("model_optimum_rmse_n"), "ratio_to_model_optimum": m.get("ratio_to_model_optimum"),
             "converged": m.get("converged"), "warnings": m.get("warnings", []),
+            "alerts": _alerts(m),
         })
     return rows
 
@@ -51,6 +52,17 @@ def write_status(run: LabRun, artefacts: bool = True) -> dict[str, Any]:
     return doc
 
 
+def _alerts(measured: dict[str, Any]) -> list[str]:
+    """What a measured play says about the set-up: a change, a drift, a departure from the identified shaker."""
+    from ilc_trainer.lab_plan import departure_message
+
+    out = [measured[key]["message"] for key in ("change", "drift") if isinstance(measured.get(key), dict)]
+    dep = measured.get("departure")
+    if isinstance(dep, dict) and dep.get("departed"):
+        out.append(departure_message(dep["parameter"], float(dep["change_pct"])))
+    return out
+
+
 def stop_advice(done: list[dict[str, Any]]) -> str:
     """One line: whether to keep playing, from the measured plays' RMSE, the model's optimum and convergence."""
     if not done:
@@ -60,9 +72,11 @@ def stop_advice(done: list[dict[str, Any]]) -> str:
     where = (f"play {last['play']}: {last['rmse_full_level_n']:.3f} N at 100 %"
              + (f", {last['ratio_to_model_optimum']:.3f} x the current model's optimum ({floor:.3f} N)"
                 if floor else ""))
+    alerts = last.get("alerts") if "alerts" in last else _alerts(last)
+    tail = "".join(f"; {a}" for a in alerts or [])
     if last.get("converged"):
-        return f"converged ({where}): the measured error has stopped falling; stop playing"
-    return f"not converged yet ({where}): play the next drive"
+        return f"converged ({where}): the measured error is steady at its best; stop playing{tail}"
+    return f"not converged yet ({where}): play the next drive{tail}"
 
 
 def table(rows: list[dict[str, Any]]) -> str:

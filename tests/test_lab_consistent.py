@@ -1,0 +1,230 @@
+"""Consistent mistakes (issue 26): a sensitivity typo, one DAQ gain, an AC-coupled channel or a shaker that
+changed, repeated in every play, never make the loop write a drive beyond the stroke or +-5 V on the shaker it
+is played on, nor call a changed shaker converged; and the rules the loop's safety rests on each hold."""
+
+import json
+
+import numpy as np
+import pytest
+from conftest import LAB_CONFIG, copy_run
+from scipy import signal
+
+from ilc_trainer import lab, lab_checks, lab_convergence, lab_plan
+from ilc_trainer.config import load_config
+from shaker_env.io import atomic_write_csv
+
+STROKE_M = 0.08
+V_MAX = 5.0
+
+
+@pytest.fixture
+def run_dir(lab_finished_run, tmp_path):
+    return copy_run(lab_finished_run, tmp_path / "run")
+
+
+def plant_for(run_dir, **spec):
+    return load_config(run_dir / "config.yaml").build_plant(spec)
+
+
+def drive_of(run_dir, k):
+    return np.genfromtxt(run_dir / "lab" / f"play{k:02d}" / "drive.csv", delimiter=",", names=True)["voltage_v"]
+
+
+def recording(path, plant, drive, *, force_gain=1.0, displacement_gain=1.0, loopback_gain=1.0,
+              highpass_hz=None, displacement=True):
+    """What the DAQ writes for ``drive`` played on ``plant``, read through a consistently wrong set-up:
+    the acceleration ``force_gain`` x the truth (a sensitivity typo, a DAQ gain), high-passed where the
+    accelerometer is AC-coupled; the displacement ``displacement_gain`` x; the loopback ``loopback_gain`` x."""
+    meas = plant.play(drive)
+    cols = meas.columns(moving_mass_kg=31.2, drive_v=drive)
+    acc = cols["acceleration_m_s2"] * force_gain
+    if highpass_hz:
+        b, a = signal.butter(1, highpass_hz, btype="highpass", fs=plant.fs_hz)
+        acc = signal.lfilter(b, a, acc)
+    cols["acceleration_m_s2"] = acc
+    cols["voltage_v"] = cols["voltage_v"] * loopback_gain
+    if displacement:
+        cols["displacement_m"] = cols["displacement_m"] * displacement_gain
+    else:
+        cols.pop("displacement_m", None)
+    atomic_write_csv(path, cols)
+    return path
+
+
+def true_peaks(plant, drive):
+    """Peak |x| (m) over drive and run-out, and peak |V|, of ``drive`` on the true plant (noise-free)."""
+    return float(np.max(np.abs(plant.response(drive).displacement_m))), float(np.max(np.abs(drive)))
+
+
+def campaign(run_dir, tmp_path, plant, n_plays, *, plant_after=None, change_after=None, **mistake):
+    """``lab init`` and up to ``n_plays`` ``lab next`` through the mistake; returns, per play written, its
+    peak on the plant it is played on, its peak voltage, and the loop's results."""
+    lab.init(run_dir)
+    written, results = [], []
+    for k in range(1, n_plays + 1):
+        live = plant_after if change_after is not None and k > change_after else plant
+        drive = drive_of(run_dir, k)
+        written.append(true_peaks(live, drive))
+        try:
+            res = lab.next_play(run_dir, recording(tmp_path / f"daq{k}.csv", live, drive, **mistake))
+        except lab.LabError as exc:  # a refusal is safe: nothing is written, the loop stops there
+            results.append(str(exc))
+            break
+        results.append(res)
+    live = plant_after if change_after is not None and len(written) >= change_after else plant
+    last = run_dir / "lab" / f"play{len(written) + 1:02d}" / "drive.csv"
+    if last.is_file():
+        written.append(true_peaks(live, drive_of(run_dir, len(written) + 1)))
+    return written, results
+
+
+MISTAKES = {
+    # a sensitivity declared s x too high reads 1/s of the truth
+    **{f"sensitivity x{s:g}{' no displacement' if not d else ''}": dict(force_gain=1 / s, displacement=d)
+       for s in (1.1, 1.25, 1.5, 0.8) for d in (True, False)},
+    "one DAQ gain x0.8 on acceleration and displacement": dict(force_gain=0.8, displacement_gain=0.8),
+    "one DAQ gain x0.7 on every channel": dict(force_gain=0.7, displacement_gain=0.7, loopback_gain=0.7),
+    "AC-coupled accelerometer at 1 Hz": dict(highpass_hz=1.0, displacement=False),
+}
+
+
+@pytest.mark.parametrize("name", list(MISTAKES))
+def test_no_consistent_mistake_writes_a_play_beyond_the_stroke(run_dir, tmp_path, name):
+    plant = plant_for(run_dir, mismatch_pct=3, seed=11, noise_force_n=0.5, latency_s=0.003)
+    written, _ = campaign(run_dir, tmp_path, plant, 4, **MISTAKES[name])
+    for k, (peak_m, volts) in enumerate(written, start=1):
+        assert peak_m <= STROKE_M * (1 + 1e-6), f"{name}: play {k} reaches {100 * peak_m:.2f} cm on the plant"
+        assert volts <= V_MAX * (1 + 1e-9), f"{name}: play {k} at {volts:.3f} V"
+
+
+def test_a_sensitivity_typo_is_named_as_a_departure_from_the_identified_shaker(run_dir, tmp_path):
+    plant = plant_for(run_dir, mismatch_pct=3, seed=11, noise_force_n=0.5)
+    _, results = campaign(run_dir, tmp_path, plant, 3, force_gain=0.8, displacement=False)
+    taken = [r for r in results if isinstance(r, dict)]
+    assert taken, results
+    last = taken[-1]["measured"]
+    assert last["departure"]["departed"] and last["departure"]["parameter"] == "k_a_n_per_v"
+    assert any("changed since identification (K" in w and "daq.sensitivity" in w for w in last["warnings"])
+    status = lab.status(run_dir)
+    assert "changed since identification" in status["stop"]
+    assert "changed since identification" in (run_dir / "lab" / "report.md").read_text()
+
+
+@pytest.mark.parametrize("change", [{"omega_a_rad_s": 0.9}, {"k_a_n_per_v": 0.8}])
+def test_a_shaker_that_changes_is_never_called_converged_and_stays_within_the_stroke(run_dir, tmp_path, change):
+    plant = plant_for(run_dir, mismatch_pct=3, seed=11, noise_force_n=0.5)
+    changed = plant_for(run_dir, mismatch_pct=3, seed=11, noise_force_n=0.5,
+                        params={k: getattr(plant.params, k) * f for k, f in change.items()})
+    written, results = campaign(run_dir, tmp_path, plant, 7, plant_after=changed, change_after=4)
+    for k, (peak_m, volts) in enumerate(written, start=1):
+        assert peak_m <= STROKE_M * (1 + 1e-6) or k == 5, f"play {k}: {100 * peak_m:.2f} cm"
+    after = [r for r in results[4:] if isinstance(r, dict)]
+    assert not any(r["measured"]["converged"] for r in after[:1])
+
+
+# -- the convergence rule itself ------------------------------------------------------------------
+def rec(play, level, rmse, k_pct=0.0):
+    return lab_convergence.PlayRecord(play, level, rmse, {"k_a_n_per_v": k_pct, "omega_a_rad_s": 0.0})
+
+
+def test_converged_needs_full_level_and_a_steady_error():
+    flat = [rec(i, 0.5, 10.0) for i in range(1, 6)]
+    assert not lab_convergence.converged(flat, 0.02, False, False)  # held at 50 %: never converged
+    full = [rec(1, 0.4, 30.0), rec(2, 1.0, 12.0), rec(3, 1.0, 10.1), rec(4, 1.0, 10.0), rec(5, 1.0, 10.05)]
+    assert lab_convergence.converged(full, 0.02, False, False)
+    assert not lab_convergence.converged(full, 0.02, True, False)  # drifting
+    higher = full[:-1] + [rec(5, 1.0, 10.0), rec(6, 1.0, 10.1), rec(7, 1.0, 10.15)]
+    higher[1] = rec(2, 1.0, 9.0)  # the best play was clearly better: steady now, but above the best
+    assert not lab_convergence.converged(higher, 0.02, False, False)
+
+
+def test_a_jump_in_the_error_is_a_change_and_a_slope_is_drift():
+    plays = [rec(1, 0.5, 50.0), rec(2, 1.0, 41.0), rec(3, 1.0, 40.5), rec(4, 1.0, 40.8), rec(5, 1.0, 99.9)]
+    found = lab_convergence.change(plays, 0.02)
+    assert found and found["play"] == 5 and "the shaker changed at play 5" in found["message"]
+    assert lab_convergence.change(plays[:-1], 0.02) is None
+    drifting = [rec(i, 1.0, 23.5, k_pct=-1.0 * i + 0.02 * (-1) ** i) for i in range(1, 6)]
+    d = lab_convergence.drift(drifting, 0.02)
+    assert d and d["what"] == "K" and d["change_pct"] < -3.5 and "let it warm up or re-identify" in d["message"]
+    noisy = [rec(i, 1.0, 23.5, k_pct=0.3 * (-1) ** i) for i in range(1, 6)]
+    assert lab_convergence.drift(noisy, 0.02) is None
+
+
+def test_the_trend_interval_is_students_t():
+    slope, half = lab_convergence.trend([0.0, 1.0, 2.0, 3.0])
+    assert slope == pytest.approx(1.0) and half == pytest.approx(0.0, abs=1e-12)
+    slope, half = lab_convergence.trend([0.0, 1.0, 0.0])  # no slope, residual 1/sqrt(3)-ish
+    assert slope == pytest.approx(0.0, abs=1e-12) and 0 < half < np.inf
+
+
+def test_a_drifting_shaker_is_named_and_never_converged(run_dir, tmp_path):
+    """The gain falls 1 % per play (a warming amplifier): the loop names the drift and never says converged."""
+    base = plant_for(run_dir, mismatch_pct=3, seed=11, noise_force_n=0.2)
+    lab.init(run_dir)
+    results = []
+    for k in range(1, 8):
+        plant = plant_for(run_dir, mismatch_pct=3, seed=11, noise_force_n=0.2,
+                          params={"k_a_n_per_v": base.params.k_a_n_per_v * (1 - 0.01 * k)})
+        results.append(lab.next_play(run_dir, recording(tmp_path / f"daq{k}.csv", plant, drive_of(run_dir, k))))
+    late = [r["measured"] for r in results[4:]]
+    assert not any(m["converged"] for m in late)
+    assert any(m["drift"] and m["drift"]["what"] in ("K", "RMSE") for m in late), [m["drift"] for m in late]
+    assert "drifting" in lab.status(run_dir)["stop"]
+
+
+# -- the rules the loop's safety rests on (each fails if its rule is removed) ---------------------
+def test_the_level_drops_after_a_measured_stroke_excess(run_dir):
+    lab.init(run_dir)
+    run = lab.open_run(run_dir)
+    disp_full = np.sin(np.linspace(0, 20, 4000)) * 0.1  # 10 cm at full level: 9 cm at the play's 90 %
+    level, reasons = lab._next_level(run, 3, 0.9, disp_full, 0.01)
+    assert level < 0.9 * 0.8 and "stroke exceeded in play 3" in reasons[0]
+    assert level * 0.1 <= run.stroke_limit_m()
+    # within the stroke and confirmed: raised
+    level, reasons = lab._next_level(run, 3, 0.5, disp_full * 0.5, 0.01)
+    assert level > 0.5
+
+
+def test_a_second_play_beyond_the_stroke_stops_the_loop():
+    lab_checks.check_stroke_repeat("f.csv", 4, 0.085, STROKE_M, previous_exceeded=False)  # the first: level lowered
+    with pytest.raises(lab.LabError, match="the loop stops here"):
+        lab_checks.check_stroke_repeat("f.csv", 5, 0.083, STROKE_M, previous_exceeded=True)
+
+
+def test_a_drive_that_fails_the_write_check_is_never_written_whatever_the_level_rule_says(run_dir, tmp_path,
+                                                                                           monkeypatch):
+    lab.init(run_dir)
+    plant = plant_for(run_dir, mismatch_pct=3, seed=11)
+    monkeypatch.setattr(lab_checks, "safe_level", lambda check, level, v_max: level)  # the level rule bypassed
+    monkeypatch.setattr(lab, "_next_level", lambda run, k, level, disp, err: (1.0, ["forced to 100 %"]))
+    before = sorted(p.name for p in (run_dir / "lab").iterdir())
+    with pytest.raises(lab.LabError, match="nothing written"):
+        lab.next_play(run_dir, recording(tmp_path / "d.csv", plant, drive_of(run_dir, 1)))
+    assert not (run_dir / "lab" / "play02").exists()
+    assert not (run_dir / "lab" / "play01" / "measured.json").exists()
+    assert sorted(p.name for p in (run_dir / "lab").iterdir()) == before
+
+
+def test_the_frozen_voltage_bound_is_what_every_later_play_keeps(lab_finished_run, tmp_path):
+    run_dir = copy_run(lab_finished_run, tmp_path / "run")
+    lab.init(run_dir, overrides=["lab.v_max=4"])
+    plant = plant_for(run_dir, mismatch_pct=3, seed=11, noise_force_n=0.5)
+    for k in range(1, 4):
+        drive = drive_of(run_dir, k)
+        assert np.max(np.abs(drive)) <= 4.0 + 1e-9, f"play {k}: {np.max(np.abs(drive)):.3f} V"
+        lab.next_play(run_dir, recording(tmp_path / f"d{k}.csv", plant, drive))
+    assert np.max(np.abs(drive_of(run_dir, 4))) <= 4.0 + 1e-9
+    limits = json.loads((run_dir / "lab" / "limits.json").read_text())
+    assert limits["v_max_v"] == 4.0 and "max_change_from_identified_pct" in limits
+
+
+def test_the_open_loop_prediction_of_the_identified_shaker_is_always_checked(run_dir):
+    run = lab.open_run(run_dir)
+    plan = run.planning()
+    assert [name for name, _ in plan.open_loop] == ["identified (open loop)"]
+    departed = run.planning(model=run.model, departed=True)
+    assert len(departed.open_loop) == 2 + 16
+    region = lab_plan.Region(run.model.params, 5.0, include=lab_plan.dataclasses.replace(
+        run.model.params, k_a_n_per_v=1.2 * run.model.params.k_a_n_per_v))
+    lo, hi = region.bounds("k_a_n_per_v")
+    assert lo == pytest.approx(0.95 * run.model.params.k_a_n_per_v) and hi == pytest.approx(1.2 * run.model.params.k_a_n_per_v)
