@@ -7,6 +7,7 @@ import warnings
 import numpy as np
 import pytest
 import yaml
+from tolerances import fit_tolerance
 
 from shaker_env.identify import (
     DistortionWarning,
@@ -105,8 +106,11 @@ def test_acceleration_input_scales_k_a_with_the_given_mass(tmp_path):
     write_test(path, test)
     light = identify(path, segment_samples=20000, moving_mass_kg=PAPER.moving_mass_kg)
     heavy = identify(path, segment_samples=20000, moving_mass_kg=2 * PAPER.moving_mass_kg)
-    assert heavy.params.k_a_n_per_v == pytest.approx(2 * light.params.k_a_n_per_v, rel=1e-6)
-    assert heavy.params.omega_a_rad_s == pytest.approx(light.params.omega_a_rad_s, rel=1e-6)
+    sigma = heavy.uncertainty()  # the same fit of the same data, the force scaled: within 0.01 sigma
+    assert heavy.params.k_a_n_per_v == pytest.approx(2 * light.params.k_a_n_per_v,
+                                                     abs=fit_tolerance(sigma, "k_a_n_per_v"))
+    assert heavy.params.omega_a_rad_s == pytest.approx(light.params.omega_a_rad_s,
+                                                       abs=fit_tolerance(sigma, "omega_a_rad_s"))
     assert light.record.response_column == "acceleration_m_s2"
 
 

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 from scipy import linalg, optimize, signal
+from tolerances import handed_out_tolerance_n2, qp_objective_tolerance_n2, roundoff
 
 from baselines.optimal import solve_optimal
 from baselines.twr import twr_solve
@@ -61,10 +62,11 @@ def test_certificate_primal_dual_agree(demanding):
     cert = sol.certificate
     assert cert["status"] == "Solved"
     assert cert["duality_gap_rel"] < 1e-6
-    assert cert["primal_objective_n2"] == pytest.approx(cert["dual_objective_n2"], rel=1e-6)
     assert cert["primal_residual"] < 1e-6 and cert["dual_residual"] < 1e-6
-    # the QP's objective is the handed-out drive's error
-    assert cert["primal_objective_n2"] == pytest.approx(sse(ref, sol.force_n, sol.offset_n), rel=1e-5)
+    # the QP's objective is the handed-out drive's error (made safe: its force moved by dF)
+    d_force = np.linalg.norm(sol.force_n - sol.qp_force_n)
+    assert cert["primal_objective_n2"] == pytest.approx(sse(ref, sol.force_n, sol.offset_n),
+                                                        abs=handed_out_tolerance_n2(cert, d_force))
 
 
 def test_drive_ends_at_rest(model, demanding):
@@ -119,7 +121,8 @@ def test_matches_independent_bounded_least_squares(model, v_max_v):
     # the solver's own drive honours the bound (not just the clipped, handed-out one)
     assert np.max(np.abs(sol.qp_drive_v)) <= bound + 1e-6
     assert sol.certificate["qp_voltage_violation_v"] < 1e-6
-    assert sol.certificate["qp_rmse_n"] == pytest.approx(sol.rmse_n, rel=1e-5)
+    tol_n2 = handed_out_tolerance_n2(sol.certificate, np.linalg.norm(sol.force_n - sol.qp_force_n))
+    assert sol.certificate["qp_rmse_n"] ** 2 * ref.size == pytest.approx(sol.rmse_n ** 2 * ref.size, abs=tol_n2)
 
     h = model.impulse_response(ref.size)
     g = np.array([np.concatenate([np.zeros(j), h[: ref.size - j]]) for j in range(ref.size)]).T
@@ -128,9 +131,14 @@ def test_matches_independent_bounded_least_squares(model, v_max_v):
     lo = np.r_[np.full(ref.size, -bound), -np.inf]
     hi = np.r_[np.full(ref.size, bound), np.inf]
     ls = optimize.lsq_linear(a, ref, bounds=(lo, hi), method="bvls", tol=1e-12)
-    assert sse(ref, sol.force_n, sol.offset_n) == pytest.approx(2 * ls.cost, rel=1e-6)
-    # the optimum is unique but weakly conditioned near active bounds: the drives agree to ~mV
-    np.testing.assert_allclose(sol.drive_v, ls.x[:-1], atol=1e-2)
+    # BVLS ends at the exact optimum up to the roundoff of its least-squares solves (cond(a) eps |ref|^2)
+    singular = np.linalg.svd(a, compute_uv=False)
+    tol_n2 = (handed_out_tolerance_n2(sol.certificate, np.linalg.norm(sol.force_n - sol.qp_force_n))
+              + roundoff(float(ref @ ref), int(singular[0] / singular[-1])))
+    assert sse(ref, sol.force_n, sol.offset_n) == pytest.approx(2 * ls.cost, abs=tol_n2)
+    # the optimum is unique: |a (x - x*)|^2 <= sse(x) - sse* <= tol, so |x - x*| <= sqrt(tol) / sigma_min(a)
+    drive_tol_v = np.sqrt(tol_n2) / singular[-1]
+    assert np.linalg.norm(np.r_[sol.drive_v, sol.offset_n] - ls.x) <= drive_tol_v
 
 
 def test_terminal_constraint_matches_independent_equality_least_squares(model):
@@ -153,7 +161,9 @@ def test_terminal_constraint_matches_independent_equality_least_squares(model):
     a = np.column_stack([g @ basis, -np.ones(m)])
     coef, *_ = np.linalg.lstsq(a, ref, rcond=None)
     sse_ls = float(np.sum((a @ coef - ref) ** 2))
-    assert sse(ref, sol.force_n, sol.offset_n) == pytest.approx(sse_ls, rel=1e-6)
+    tol_n2 = (handed_out_tolerance_n2(sol.certificate, np.linalg.norm(sol.force_n - sol.qp_force_n))
+              + roundoff(float(ref @ ref), int(np.linalg.cond(a))))  # the least squares' own roundoff
+    assert sse(ref, sol.force_n, sol.offset_n) == pytest.approx(sse_ls, abs=tol_n2)
     # and it costs more than the unconstrained optimum
     unconstrained, *_ = np.linalg.lstsq(np.column_stack([g, -np.ones(m)]), ref, rcond=None)
     assert sse_ls > 1.001 * float(np.sum((np.column_stack([g, -np.ones(m)]) @ unconstrained - ref) ** 2))
@@ -178,8 +188,12 @@ def test_offset_optimisation_only_helps_and_can_be_disabled(model):
     assert without.offset_n == 0.0
     assert with_b.rmse_n < without.rmse_n
     # the QP's offset variable is the least-squares offset of its force, and the offset is really used
-    assert with_b.offset_n == pytest.approx(np.mean(with_b.force_n - ref), abs=1e-9)
-    assert with_b.certificate["qp_offset_n"] == pytest.approx(with_b.offset_n, abs=1e-4)
+    assert with_b.offset_n == pytest.approx(np.mean(with_b.force_n - ref), abs=roundoff(np.max(np.abs(ref)), ref.size))
+    # the error grows as n (b - mean)^2 off the best offset, so the QP's b is within sqrt(gap / n) of its
+    # force's; the handed-out force moved the mean by at most |dF| / sqrt(n)
+    d_force = np.linalg.norm(with_b.force_n - with_b.qp_force_n)
+    offset_tol_n = (np.sqrt(with_b.certificate["duality_gap_n2"]) + d_force) / np.sqrt(ref.size)
+    assert with_b.certificate["qp_offset_n"] == pytest.approx(with_b.offset_n, abs=offset_tol_n)
     assert with_b.offset_n < -5.0
 
 
@@ -317,10 +331,16 @@ def test_without_error_variables_the_qp_has_the_same_minimiser(model, demanding,
     # both limits bind in the answer
     assert np.max(np.abs(v0 + lean.correction_v)) == pytest.approx(5.0, abs=1e-6)
     assert np.max(np.abs(lean.displacement_m)) == pytest.approx(0.07, abs=1e-8)
-    assert lean.certificate["primal_objective_n2"] == pytest.approx(full.certificate["primal_objective_n2"], rel=1e-6)
-    assert lean.certificate["dual_objective_n2"] == pytest.approx(full.certificate["dual_objective_n2"], rel=1e-6)
-    assert lean.certificate["qp_rmse_n"] == pytest.approx(full.certificate["qp_rmse_n"], rel=1e-6)
-    np.testing.assert_allclose(lean.correction_v, full.correction_v, atol=2e-3)
-    np.testing.assert_allclose(lean.force_n, full.force_n, atol=0.05)
-    assert lean.offset_n == pytest.approx(full.offset_n, abs=1e-3)
+    tol_n2 = qp_objective_tolerance_n2(lean.certificate, full.certificate)
+    assert lean.certificate["primal_objective_n2"] == pytest.approx(full.certificate["primal_objective_n2"], abs=tol_n2)
+    assert lean.certificate["dual_objective_n2"] == pytest.approx(full.certificate["dual_objective_n2"], abs=tol_n2)
+    assert lean.certificate["qp_rmse_n"] ** 2 * ref.size == pytest.approx(
+        full.certificate["qp_rmse_n"] ** 2 * ref.size, abs=tol_n2)
+    # The objective |F - ref - b|^2 + w |dV|^2 is quadratic: at a feasible point it exceeds the optimum by at
+    # least |d(F - b)|^2 + w |dV|^2, and by at most the gap. So each solution is within sqrt(gap / w) V and
+    # sqrt(gap) N (2-norms) of the minimiser (the offset enters as F - b).
+    root_gaps = np.sqrt(lean.certificate["duality_gap_n2"]) + np.sqrt(full.certificate["duality_gap_n2"])
+    assert np.linalg.norm(lean.correction_v - full.correction_v) <= root_gaps / np.sqrt(kw["drive_weight_n2_per_v2"])
+    d_offset = lean.offset_n - full.offset_n
+    assert np.linalg.norm(lean.force_n - full.force_n - d_offset) <= root_gaps
     assert lean.certificate["qp_stroke_violation_m"] < 1e-8 and lean.certificate["qp_voltage_violation_v"] < 1e-6

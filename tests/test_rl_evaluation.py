@@ -94,7 +94,8 @@ def test_the_shipped_optima_cover_both_splits_and_equal_a_fresh_solve(env_id, fr
                                          action_hold=task.action_hold, key=key, shipped=False)
             shipped = score.optimum_rmse_n(task.model, ep.reference_n, v_max_v=task.v_clip_v,
                                            action_hold=task.action_hold, key=key)
-            assert shipped == pytest.approx(fresh, rel=1e-6), (split, kind, seed)
+            # each solve's squared RMSE is within the solver's relative gap of the optimum: the RMSEs within it
+            assert shipped == pytest.approx(fresh, rel=score.SCORE_TOLERANCE), (split, kind, seed)
 
 
 def test_the_optimum_file_keeps_each_ids_groups_and_command(tmp_path, fresh_cache) -> None:
@@ -140,7 +141,7 @@ def test_a_new_generator_version_or_a_changed_reference_is_solved_afresh(tmp_pat
     monkeypatch.setattr(score, "_SHIPPED", {})
     monkeypatch.setattr(score, "_CACHE", type(score._CACHE)())
     again = score.optimum_rmse_n(task.model, ep.reference_n, v_max_v=task.v_clip_v, action_hold=hold, key=key)
-    assert len(calls) == 2 and again == pytest.approx(solved, rel=1e-6)
+    assert len(calls) == 2 and again == pytest.approx(solved, rel=score.SCORE_TOLERANCE)  # two solves: their gap
     # and a matching entry is what the score uses (123 N is read back, not solved)
     doc["groups"][0]["optima"]["1000"][1] = float(np.sqrt(np.mean(ep.reference_n ** 2)))
     file.write_text(json.dumps(doc))

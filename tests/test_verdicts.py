@@ -1,6 +1,7 @@
 """The same two verdicts everywhere: the drive's bands (``accepted``) and the reference's capacity, for every
 method, its report and each lab play's files; and the plots a lab reads."""
 
+import inspect
 import json
 
 import numpy as np
@@ -75,7 +76,9 @@ def test_every_method_reports_both_verdicts_the_same_way(runs) -> None:
         doc = json.loads((run_dir / "metrics.json").read_text())
         v = doc["verdict"]
         assert v["beyond_capacity"] is True, name
-        assert doc["capacity"]["optimum_rmse_n"] == pytest.approx(cap["optimum_rmse_n"], rel=1e-6), name
+        # two solves of capacity's QP, each within its relative gap (capacity's tolerance) of the optimum
+        qp_tolerance = inspect.signature(capacity).parameters["tolerance"].default
+        assert doc["capacity"]["optimum_rmse_n"] == pytest.approx(cap["optimum_rmse_n"], rel=qp_tolerance), name
         assert v["accepted"] == doc["accepted"] == shaker_metrics.accepted(doc), name
         assert v == verdicts(doc, doc["capacity"]), name
         assert v["text"] in printed, name  # the summary prints the same line

@@ -6,7 +6,7 @@ allows what the computation itself says it can resolve, never a habit number (is
 
 - a fit: a small share of the 1-sigma it reports (differences far below the noise are not a different fit);
 - a QP: its certificate's duality gap (each solution's objective is within its gap of the optimum);
-- a simulation: the roundoff of the recursion, bounded by the signal's size and the samples it runs over.
+- a sum or mean of n numbers (two summation orders): n eps of their size.
 """
 
 from __future__ import annotations
@@ -38,11 +38,6 @@ def qp_objective_tolerance_n2(*certificates: Mapping[str, Any]) -> float:
     return gaps + roundoff(scale, max(int(c["n_variables"]) for c in certificates))
 
 
-def qp_rmse_tolerance_n(rmse_n: float, objective_tolerance_n2: float, n_samples: int) -> float:
-    """The objective's tolerance carried to the RMSE sqrt(objective / n): d rmse = d obj / (2 n rmse)."""
-    return objective_tolerance_n2 / (2.0 * n_samples * max(rmse_n, np.sqrt(objective_tolerance_n2 / n_samples)))
-
-
 def roundoff(scale: float, n_terms: int) -> float:
     """A bound on float64 roundoff over ``n_terms`` accumulated operations on numbers of size ``scale``.
 
@@ -50,3 +45,16 @@ def roundoff(scale: float, n_terms: int) -> float:
     sqrt(n) * eps: n * eps is the bound used, so a test holds whichever kernel the CPU dispatches.
     """
     return float(n_terms) * EPS * float(scale)
+
+
+def handed_out_tolerance_n2(certificate: Mapping[str, Any], force_change_n: float) -> float:
+    """How far the error (N^2) of a drive made from a QP's solution may lie from the QP's optimum.
+
+    ``force_change_n``: the 2-norm of what making the drive (clipping, scaling) changed in its force. The
+    drive is feasible, so its error is >= the optimum >= the dual objective; and by the triangle inequality
+    it is <= (sqrt(primal objective) + force_change_n)^2. The tolerance spans both sides.
+    """
+    p, d = float(certificate["primal_objective_n2"]), float(certificate["dual_objective_n2"])
+    upper = (np.sqrt(max(p, 0.0)) + float(force_change_n)) ** 2
+    return upper - d + roundoff(max(abs(p), abs(d)), int(certificate["n_variables"]))
+
