@@ -7,6 +7,7 @@ import json
 import re
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from conftest import load_script
@@ -17,6 +18,8 @@ from ilc_trainer.outputs import read_run
 ROOT = Path(__file__).resolve().parents[1]
 #: The paper's text sits beside the repository (``../shared/paper/``), not in it (its licence is not ours).
 PAPER = ROOT.parent / "shared" / "paper"
+#: the relative rounding of comparison.csv's numbers (9 significant digits, comparison._fmt)
+CSV_ROUNDING = 0.5 * 10.0 ** (1 - 9)
 
 
 def _load_script():
@@ -90,8 +93,9 @@ def test_ratio_to_optimum_is_one_for_it_and_at_least_one_for_the_others(table: d
         opt, twr = by[(exp, "optimal")], by[(exp, "twr")]
         assert float(opt["rmse_ratio_to_optimal"]) == 1.0
         assert float(twr["rmse_ratio_to_optimal"]) >= 1 - 1e-6
+        # three values each rounded to the CSV's 9 significant digits
         assert float(twr["rmse_ratio_to_optimal"]) == pytest.approx(float(twr["rmse_n"]) / float(opt["rmse_n"]),
-                                                                    rel=1e-6)
+                                                                    rel=3 * CSV_ROUNDING)
 
 
 def test_paper_values_sit_beside_their_rows_labelled(table: dict) -> None:
@@ -139,8 +143,10 @@ def test_repeats_vary_the_seed_and_report_mean_and_std(configs: list[Path], tmp_
     assert "rmse_n_std" in reader.fieldnames and "n_runs" in reader.fieldnames
     rmse = [read_run(out / "exp13" / r)["metrics"]["rmse_n"] for r in ("twr-r0", "twr-r1")]
     assert rmse[0] != rmse[1]  # a 10 % model error drawn from each seed
-    assert float(rows["twr"]["rmse_n"]) == pytest.approx(sum(rmse) / 2, rel=1e-8)
-    assert float(rows["twr"]["rmse_n_std"]) == pytest.approx(abs(rmse[0] - rmse[1]) / 2**0.5, rel=1e-6)
+    assert float(rows["twr"]["rmse_n"]) == pytest.approx(sum(rmse) / 2, rel=CSV_ROUNDING)
+    # the CSV's rounding, and the difference's own roundoff (a few eps of the RMSEs, not of their difference)
+    std_tol = CSV_ROUNDING * abs(rmse[0] - rmse[1]) + 4 * np.finfo(float).eps * max(rmse)
+    assert float(rows["twr"]["rmse_n_std"]) == pytest.approx(abs(rmse[0] - rmse[1]) / 2**0.5, abs=std_tol)
     assert rows["twr"]["n_runs"] == "2" and rows["optimal"]["n_runs"] == "1"
     assert " ± " in (out / "comparison.md").read_text()
 
