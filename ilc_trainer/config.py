@@ -23,6 +23,7 @@ import difflib
 import hashlib
 import json
 import os
+import re
 import sys
 import typing
 from pathlib import Path
@@ -98,7 +99,9 @@ class ReferenceConfig(_Strict):
     """``reference:``: either ``synthetic: <kind>`` plus generator parameters, or ``file: <path>``.
 
     ``window: {start_s, duration_s}`` cuts a file reference (validated against the file's span); the
-    synthetic generators' own ``duration_s`` is one of their parameters and stays.
+    synthetic generators' own ``duration_s`` is one of their parameters and stays. ``daq:`` (the schema
+    of the top-level ``daq:``) names and scales the reference file's columns; the top-level block is the
+    DAQ recordings' and identification tests' and never applies to the reference.
     """
 
     model_config = ConfigDict(extra="allow", allow_inf_nan=False)
@@ -112,6 +115,8 @@ class ReferenceConfig(_Strict):
     max_duration_s: float = Field(600.0, gt=0, le=86_400.0, description="longest reference accepted, s "
                                   "(memory and time grow with it; raise it knowingly)")
     window: WindowConfig | None = Field(None, description="file references: the part of the file to use")
+    daq: DaqConfig | None = Field(None, description="file references: how the reference file's columns are named "
+                                  "and scaled (as the top-level daq:, which is the DAQ recordings')")
 
     @model_validator(mode="after")
     def _pad_bound(self) -> ReferenceConfig:
@@ -126,6 +131,9 @@ class ReferenceConfig(_Strict):
             raise ValueError("give exactly one of 'synthetic: <kind>' or 'file: <path>'")
         if self.window is not None and self.file is None:
             raise ValueError("window: only for a file reference (a synthetic one takes its own duration_s)")
+        if self.daq is not None and self.file is None:
+            raise ValueError("daq: only for a file reference (a synthetic reference's other keys are its generator's "
+                             "parameters; the DAQ recordings' block is the top-level daq:)")
         if self.file is not None and self.model_extra:
             declared = [n for n in type(self).model_fields if n != "synthetic"]
             hints = [f"{k!r}" + (f" (did you mean {c[0]!r}?)" if (c := difflib.get_close_matches(k, declared, n=1)) else "")
@@ -333,8 +341,10 @@ class DaqConfig(_Section):
 
     ``columns`` maps a canonical name (``t_s``, ``voltage_v``, ``acceleration_m_s2``, ``force_n``,
     ``displacement_m``) to the file's column, ``units`` gives the unit a column is in (overriding the
-    header's), ``sensitivity`` a raw-volt channel's sensitivity (``"100 mV/g"``). Used for reference
-    files, ``lab next`` and ``identify --config``.
+    header's), ``sensitivity`` a raw-volt channel's sensitivity (``"100 mV/g"``). The top-level block is
+    used for the DAQ recordings (``lab next``) and identification tests (``identify --daq``); a reference
+    file has its own, ``reference.daq:``. A mapped column a file lacks is refused only where that file
+    needs it (:func:`shaker_env.daq.check_needs`).
     """
 
     columns: dict[str, str] = Field(default_factory=dict, description="canonical name -> the file's column")
@@ -349,6 +359,9 @@ class DaqConfig(_Section):
 
         check_spec(DaqSpec(self.columns, self.units, self.sensitivity, self.delimiter, self.decimal))
         return self
+
+
+ReferenceConfig.model_rebuild()  # its daq: is declared above this block's class
 
 
 class LimitsConfig(_Section):
@@ -591,14 +604,15 @@ class Config(_Section):
                 raise ConfigError(f"{self.source}: reference.file: {path} does not exist")
             try:
                 # the early refusal of a long file looks at the whole file: only without a window
-                recording = references.load(path, progress=progress, daq_spec=self.daq.model_dump(),
+                recording = references.load(path, progress=progress,
+                                            daq_spec=None if ref.daq is None else ref.daq.model_dump(),
                                             max_duration_s=ref.max_duration_s if ref.window is None else None)
                 if ref.window is not None:
                     recording = references.window(recording, ref.window.start_s, ref.window.duration_s)
                 return references.prepare(recording, fs_hz=ref.fs_hz, pad_samples=ref.pad_samples,
                                           max_duration_s=ref.max_duration_s, min_samples=window)
             except ValueError as exc:
-                text = str(exc)
+                text = _reference_daq_keys(str(exc)) if ref.daq is not None else str(exc)
                 where = "" if text.startswith(str(path)) else f"{path}: "
                 raise ConfigError(f"{self.source}: reference.file: {where}{text}") from None
         try:
@@ -630,6 +644,8 @@ class Config(_Section):
         doc: dict[str, Any] = {"fs_hz": float(ref.fs_hz), "pad_samples": int(ref.pad_samples)}
         if ref.file is not None:
             path = self.resolve(ref.file)
+            if ref.daq is not None:  # which column, in which unit: the samples (absent: the keys of before)
+                doc["daq"] = ref.daq.model_dump(mode="json")
             try:
                 doc["file_sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
             except OSError as exc:
@@ -670,6 +686,14 @@ class Config(_Section):
 
 
 # -- loading ------------------------------------------------------------------------------------
+_DAQ_KEY = re.compile(r"(?<![\w.])daq\.(columns|units|sensitivity|delimiter|decimal)\b")
+
+
+def _reference_daq_keys(text: str) -> str:
+    """A reader's message with its ``daq.<key>`` named as the block it came from, ``reference.daq.<key>``."""
+    return _DAQ_KEY.sub(r"reference.daq.\1", text)
+
+
 def _model_at(loc: tuple[Any, ...]) -> type[BaseModel] | None:
     model: Any = Config
     for part in loc[:-1]:

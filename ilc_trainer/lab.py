@@ -11,10 +11,12 @@ what the DAQ recorded, and corrects the drive with the model only as the learnin
 One ``lab next``, top to bottom (:func:`next_play`):
 
 1. read the DAQ file of the last play (:mod:`shaker_env.daq`: any dialect, units and the ``daq:`` block;
-   time plus acceleration or force, optionally displacement and the drive's loopback) and place it on the
-   drive's time grid (``lab.align``, :mod:`ilc_trainer.lab_align`; resampled);
+   time plus acceleration or force, optionally displacement and the drive's loopback, a mapped one absent
+   named in the reading) and place it on the drive's time grid (``lab.align``, :mod:`ilc_trainer.lab_align`;
+   resampled);
 2. check it (:mod:`ilc_trainer.lab_checks`, each refusal one line): not a file the loop wrote, the play's
-   own files unedited, the rate, live and unclipped channels, correlated with the prediction (sign and
+   own files unedited, the displacement and loopback channels the earlier plays' recordings had, the rate,
+   live and unclipped channels, correlated with the prediction (sign and
    lag judged within the lag bound), no units factor, the recording of this play and not an earlier
    one's, no abort rule hit, displacement and force agreeing within ``lab.sensor_tolerance``;
 3. score the play against the reference at its level (RMSE, r, e, c, OPR, peak displacement, lag);
@@ -145,7 +147,7 @@ def read_measured(path: Path, fs_hz: float, n_drive: int, n_total: int, moving_m
     except OSError as exc:
         raise LabError(f"{path}: cannot be read ({exc.strerror or exc})") from None
     try:
-        rec = daq.read(path, daq_spec)
+        rec = daq.read(path, daq_spec, needs=daq.RECORDING_NEEDS)  # a mapped loopback or displacement may be absent
         daq.check_rate(rec)
     except daq.DaqFileError as exc:
         raise LabError(str(exc)) from None
@@ -528,6 +530,8 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     horizon = meas.covered
     pred_f = pred["force_n"][:horizon]
     # 2: check (ilc_trainer.lab_checks: each refusal one line, nothing written)
+    checks.check_channels_kept(src, meas.reading.get("columns", {}),
+                               [(h["play"], h["measured"].get("reading")) for h in history[:-1] if "measured" in h])
     earlier = {h["play"]: _measured_force(run, h["play"]) for h in history[:-1]}
     checked = _check(run, k, src, meas, pred, drive, earlier)
     disp_meas = checked["displacement_m"]

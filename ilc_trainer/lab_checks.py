@@ -11,6 +11,7 @@ check                        refuses
                              the limits frozen at ``lab init``)
 :func:`check_frozen`         a reference, shaker or limit that changed since ``lab init`` (``lab/limits.json``,
                              sealed like each play's JSON: :func:`read_limits` refuses an edited one)
+:func:`check_channels_kept`  a recording without the displacement or loopback channel an earlier play's had
 :func:`check_rate`           a file sampled too slowly for the reference's band
 :func:`check_channel`        a dead channel (flat, constant, all zeros, a few levels, too coarse); clipping at
                              either side
@@ -163,6 +164,36 @@ def check_frozen(doc: dict[str, Any], params: ShakerParams, reference_sha256: st
     if doc["reference_sha256"] != reference_sha256 and not reference_matches():
         raise LabError(f"the reference changed since lab init (its content hash differs from {LIMITS_NAME}): "
                        "the plays are scored against the reference frozen there; restore it or start a new run")
+
+
+# -- the file's channels -----------------------------------------------------------------------
+#: optional channels a recording keeps once an earlier play's had them -> what they are to the loop
+KEPT_CHANNELS: dict[str, str] = {
+    "displacement_m": "displacement (the stroke is planned on it, not on an estimate from the force)",
+    "voltage_v": "loopback (the recording is aligned on it, not on the prediction)",
+}
+
+
+def check_channels_kept(source: str, columns: Any, earlier: list[tuple[int, dict[str, Any]]]) -> None:
+    """Refuse a recording lacking a displacement or loopback channel an earlier play's recording had.
+
+    ``columns``: the canonical columns this recording has (its reading's ``columns``); ``earlier``: each
+    measured earlier play's number and reading (its ``measured.json``'s ``reading``). A channel that goes
+    missing from one play to the next is a DAQ export changed (or a mapping absent in this file), not a
+    shaker: the loop would plan the stroke, or align, on something else without a word.
+    """
+    have = set(columns)
+    for name, what in KEPT_CHANNELS.items():
+        if name in have:
+            continue
+        had = [(k, reading["columns"][name]) for k, reading in earlier
+               if isinstance(reading, dict) and isinstance(reading.get("columns"), dict) and name in reading["columns"]]
+        if had:
+            k, col = had[-1]
+            header = col.get("column") if isinstance(col, dict) else col
+            raise LabError(f"{source}: no {name} column, but play {k}'s recording had one ({header!r}: the "
+                           f"{what}): record and export it with this play too (a sensor that failed still "
+                           "records: its flat channel is then dropped with a warning)")
 
 
 # -- the file's time column and rate -----------------------------------------------------------

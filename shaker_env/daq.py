@@ -28,6 +28,14 @@ description says so). A lab's own names, units and sensor sensitivities come fro
 A raw-volt channel (a column in V or mV that is not ``voltage_v``) needs a sensitivity
 (``"100 mV/g"``, ``"10 mV/N"``, ``"50 mV/mm"``, ``"1.02 V/(m/s²)"``).
 
+Each kind of file is read with its own block (a config's ``reference.daq:`` for the reference file, the
+top-level ``daq:`` for the DAQ recordings and identification tests) and says what it needs (``needs``:
+a recording :data:`RECORDING_NEEDS`, time and acceleration or force). A ``columns`` entry the file lacks
+is refused only where that column is needed; an optional one absent (a loopback, a displacement) is
+named in the description's ``absent`` and in :meth:`DaqRecording.summary`. TDMS channels are named as
+LabVIEW writes them, ``channel`` or ``group/channel`` (``AO0 Drive``, ``Data/AI1 Accel``); a channel name
+two groups share only as ``group/channel``.
+
 Dialects: the delimiter is detected from the header (tab, ``;`` or ``,``), the decimal separator from
 the first data rows (``,`` only where the delimiter is not ``,``); lines starting with ``#`` are comments.
 The rows are read by numpy (no Python list per row: a 34 MB file stays within a few times its size).
@@ -257,6 +265,8 @@ class DaqRecording:
                 text += f" x{c['scale']:.6g}"
             cols.append(text)
         parts.append(", ".join(cols))
+        if d.get("absent"):
+            parts.append(f"(absent: {', '.join(f'{k} <- {v!r}' for k, v in d['absent'].items())})")
         if d.get("ignored"):
             parts.append(f"(ignored: {', '.join(map(str, d['ignored']))})")
         return " ".join(parts)
@@ -293,12 +303,18 @@ class _Column:
     unit_assumed: bool
 
 
-def map_columns(path: str | Path, headers: Sequence[str], spec: DaqSpec, line: int | None = None) -> tuple[list[_Column], list[str]]:
+def map_columns(path: str | Path, headers: Sequence[str], spec: DaqSpec, line: int | None = None,
+                absent: dict[str, str] | None = None) -> tuple[list[_Column], list[str]]:
     """Which file column is which canonical one, in which unit: ``(columns, ignored headers)``.
 
+    ``absent``: where given, a ``daq.columns`` entry the file lacks is put there (canonical -> the name
+    looked for) instead of refused; the canonical column is then not read from any other column either
+    (the lab named its channel: another one guessed by name would be a silent substitute). Whether the
+    file may lack it is :func:`check_needs`'s question.
+
     Raises:
-        DaqFileError: a column named twice, a ``daq.columns`` entry the file lacks, a unit not understood
-            or of the wrong quantity, a raw-volt channel without a sensitivity.
+        DaqFileError: a column named twice, a ``daq.columns`` entry the file lacks (without ``absent``), a
+            unit not understood or of the wrong quantity, a raw-volt channel without a sensitivity.
     """
     split = [split_header(h) for h in headers]
     chosen: dict[str, int] = {}
@@ -307,6 +323,9 @@ def map_columns(path: str | Path, headers: Sequence[str], spec: DaqSpec, line: i
         hits = [i for i, (h, (name, _)) in enumerate(zip(headers, split))
                 if _norm(h) == _norm(str(wanted)) or _norm(name) == key]
         if not hits:
+            if absent is not None:
+                absent[canonical] = str(wanted)
+                continue
             raise DaqFileError(path, f"daq.columns.{canonical} = {wanted!r}: no such column (the file has "
                                f"{', '.join(repr(h) for h in headers)})", line)
         chosen[canonical] = hits[0]
@@ -354,6 +373,46 @@ def map_columns(path: str | Path, headers: Sequence[str], spec: DaqSpec, line: i
     out.sort(key=lambda c: c.index)  # described in the file's order
     ignored = [headers[i] for i in range(len(headers)) if i not in {c.index for c in out}]
     return out, ignored
+
+
+#: What a file must hold, as :func:`read`'s ``needs``: requirements, each met by one of its alternatives
+#: (a tuple of canonical columns the file must all have). A DAQ recording of a play:
+RECORDING_NEEDS: tuple[tuple[tuple[str, ...], ...], ...] = ((("t_s",),), (("acceleration_m_s2",), ("force_n",)))
+
+
+def check_needs(path: str | Path, present: set[str] | Sequence[str], absent: Mapping[str, str],
+                needs: Sequence[Sequence[Sequence[str]]], headers: Sequence[str], line: int | None = None) -> None:
+    """Refuse a ``daq.columns`` entry the file lacks where the file needs that column (one line).
+
+    ``present``: the canonical columns read (``t_s`` too where a rate property stands for it); ``absent``:
+    the mapped ones the file lacks (:func:`map_columns`). A requirement of ``needs`` none of whose
+    alternatives is present, with one of its columns mapped and absent, is refused naming that entry;
+    an absent column no requirement misses (a loopback, a displacement) is only named in the reading.
+    A requirement unmet without a mapped entry is left to the caller (its own "missing column" line).
+    """
+    have = set(present)
+    for requirement in needs:
+        if any(all(c in have for c in alt) for alt in requirement):
+            continue
+        blamed = [c for alt in requirement for c in alt if c in absent]
+        if blamed:
+            c = blamed[0]
+            need = " or ".join("+".join(alt) for alt in requirement)
+            raise DaqFileError(path, f"daq.columns.{c} = {absent[c]!r}: no such column, and this file needs {need} "
+                               f"(the file has {', '.join(repr(h) for h in headers)})", line)
+
+
+def _mapped(path: str | Path, headers: Sequence[str], spec: DaqSpec, line: int | None, needs: Any,
+            implicit: Sequence[str] = ()) -> tuple[list[_Column], list[str], dict[str, str]]:
+    """:func:`map_columns` then, with ``needs``, :func:`check_needs` (``implicit``: columns the file gives
+    otherwise, e.g. ``t_s`` from a rate property): ``(columns, ignored, absent)``. Without ``needs`` every
+    ``daq.columns`` entry is required (a caller that does not say what the file needs)."""
+    if needs is None:
+        return (*map_columns(path, headers, spec, line), {})
+    absent: dict[str, str] = {}
+    cols, ignored = map_columns(path, headers, spec, line, absent)
+    check_needs(path, {c.canonical for c in cols} | set(implicit), absent, needs, headers, line)
+    return cols, ignored, absent
 
 
 # -- units ---------------------------------------------------------------------------------------
@@ -497,7 +556,8 @@ class _CountingReader(io.BytesIO):
         return line
 
 
-def _read_text(path: Path, spec: DaqSpec, progress: bool = False, progress_min_rows: int = 100_000) -> DaqRecording:
+def _read_text(path: Path, spec: DaqSpec, progress: bool = False, progress_min_rows: int = 100_000,
+               needs: Any = None) -> DaqRecording:
     try:
         raw = path.read_bytes()
     except OSError as exc:
@@ -522,7 +582,7 @@ def _read_text(path: Path, spec: DaqSpec, progress: bool = False, progress_min_r
     header_line = lineno
     delim = _detect_delimiter(header, spec.delimiter)
     headers = [h.strip().strip('"').strip() for h in header.split(delim)]
-    cols, ignored = map_columns(path, headers, spec, header_line)
+    cols, ignored, absent = _mapped(path, headers, spec, header_line, needs)
     body = raw[pos:]
     del raw
     # the decimal separator: ',' where the delimiter is not one and the first data rows hold commas
@@ -568,7 +628,7 @@ def _read_text(path: Path, spec: DaqSpec, progress: bool = False, progress_min_r
     if ragged:
         _refuse_extra_cells(path, header_line, delim, headers)
     desc = {"format": "tsv" if delim == "\t" else "csv", "delimiter": delim, "decimal": decimal,
-            "header_line": header_line}
+            "header_line": header_line, "absent": absent}
     return _assemble(path, {c.canonical: data[:, k] for k, c in enumerate(cols)}, cols, ignored, desc, line_of,
                      None)
 
@@ -614,7 +674,7 @@ def _explain_rows(path: Path, header_line: int, delim: str, decimal: str, header
 
 
 # -- TDMS and MATLAB -----------------------------------------------------------------------------
-def _read_tdms(path: Path, spec: DaqSpec) -> DaqRecording:
+def _read_tdms(path: Path, spec: DaqSpec, needs: Any = None) -> DaqRecording:
     try:
         from nptdms import TdmsFile
     except ImportError:
@@ -632,18 +692,23 @@ def _read_tdms(path: Path, spec: DaqSpec) -> DaqRecording:
             units.append(props.get("unit_string") or props.get("NI_UnitDescription"))
             increments.append(props.get("wf_increment"))
             offsets.append(float(props.get("wf_start_offset", 0.0) or 0.0))
-    # a channel is matched by its own name or group/channel; the header cell carries the unit property
+    # a channel is matched by its own name or group/channel; the header cell carries the unit property. A
+    # channel name two groups share is known by group/channel only (its own name would pick either).
+    shorts = [full.split("/", 1)[1] for full in names]
+    unique = {c for c in shorts if shorts.count(c) == 1}
     headers = []
-    for full, unit in zip(names, units):
-        short = full.split("/", 1)[1]
-        headers.append(f"{short} [{unit}]" if unit and str(unit).strip() else short)
-    spec_cols = {k: (v.split("/", 1)[1] if "/" in v and v in names else v) for k, v in spec.columns.items()}
+    for full, short, unit in zip(names, shorts, units):
+        label = short if short in unique else full
+        headers.append(f"{label} [{unit}]" if unit and str(unit).strip() else label)
+    spec_cols = {k: (v.split("/", 1)[1] if v in names and v.split("/", 1)[1] in unique else v)
+                 for k, v in spec.columns.items()}
     spec = DaqSpec(spec_cols, spec.units, spec.sensitivity, spec.delimiter, spec.decimal)
-    cols, ignored = map_columns(path, headers, spec)
-    return _binary(path, "tdms", cols, ignored, arrays, increments, offsets, "wf_increment")
+    has_rate = any(inc is not None for inc in increments)
+    cols, ignored, absent = _mapped(path, headers, spec, None, needs, ("t_s",) if has_rate else ())
+    return _binary(path, "tdms", cols, ignored, arrays, increments, offsets, "wf_increment", absent)
 
 
-def _read_mat(path: Path, spec: DaqSpec) -> DaqRecording:
+def _read_mat(path: Path, spec: DaqSpec, needs: Any = None) -> DaqRecording:
     try:
         with open(path, "rb") as fh:
             head = fh.read(128)
@@ -688,14 +753,15 @@ def _read_mat(path: Path, spec: DaqSpec) -> DaqRecording:
                 break
     vectors = {k: v.ravel() for k, v in variables.items() if v.ndim <= 2 and min(v.shape or (1,)) == 1 and v.size > 1}
     headers = list(vectors)
-    cols, ignored = map_columns(path, headers, spec)
+    cols, ignored, absent = _mapped(path, headers, spec, None, needs, ("t_s",) if rate is not None else ())
     arrays = [vectors[h] for h in headers]
     increments = [None if rate is None else 1.0 / rate] * len(headers)
-    return _binary(path, fmt, cols, ignored, arrays, increments, [0.0] * len(headers), rate_name)
+    return _binary(path, fmt, cols, ignored, arrays, increments, [0.0] * len(headers), rate_name, absent)
 
 
 def _binary(path: Path, fmt: str, cols: list[_Column], ignored: list[str], arrays: list[np.ndarray],
-            increments: list[Any], offsets: list[float], rate_name: str | None) -> DaqRecording:
+            increments: list[Any], offsets: list[float], rate_name: str | None,
+            absent: dict[str, str] | None = None) -> DaqRecording:
     if not cols:
         raise DaqFileError(path, f"no channel read as one of {', '.join(QUANTITIES)}; name them (e.g. 'Acc' with "
                            "unit 'g') or map them with daq.columns")
@@ -715,8 +781,8 @@ def _binary(path: Path, fmt: str, cols: list[_Column], ignored: list[str], array
         rate_prop = (1.0 / float(inc), rate_name or "wf_increment")
         data["t_s"] = t0 + np.arange(n) * float(inc)
         cols = [_Column("t_s", -1, rate_name or "wf_increment", "s", 1.0, None, False), *cols]
-    return _assemble(path, data, cols, ignored, {"format": fmt, "delimiter": None, "decimal": None},
-                     lambda i: None, rate_prop)
+    return _assemble(path, data, cols, ignored, {"format": fmt, "delimiter": None, "decimal": None,
+                                                 "absent": dict(absent or {})}, lambda i: None, rate_prop)
 
 
 # -- assembling ----------------------------------------------------------------------------------
@@ -745,7 +811,7 @@ def _assemble(path: Path, data: dict[str, np.ndarray], cols: list[_Column], igno
 
 
 def read(path: str | Path, spec: DaqSpec | Mapping[str, Any] | None = None, *, progress: bool = False,
-         progress_min_rows: int = 100_000) -> DaqRecording:
+         progress_min_rows: int = 100_000, needs: Sequence[Sequence[Sequence[str]]] | None = None) -> DaqRecording:
     """Read a DAQ file (CSV/TSV, ``.tdms``, ``.mat``) into SI arrays by canonical name (see the module docstring).
 
     Args:
@@ -753,6 +819,9 @@ def read(path: str | Path, spec: DaqSpec | Mapping[str, Any] | None = None, *, p
         spec: the lab's ``daq:`` block (columns, units, sensitivities; :class:`DaqSpec` or a mapping).
         progress: a bar on stderr (a terminal only) while numpy reads a text file of at least
             ``progress_min_rows`` lines.
+        needs: what this kind of file must hold (e.g. :data:`RECORDING_NEEDS`; see :func:`check_needs`):
+            a ``daq.columns`` entry the file lacks is refused only where it is needed, else named in the
+            description's ``absent`` and the summary. ``None``: every entry is needed.
 
     Raises:
         DaqFileError: one line naming the file (and line or column) and what was expected.
@@ -769,7 +838,7 @@ def read(path: str | Path, spec: DaqSpec | Mapping[str, Any] | None = None, *, p
         raise DaqFileError(path, "is a directory, expected a recording file")
     suffix = path.suffix.lower()
     if suffix in TDMS_SUFFIXES:
-        return _read_tdms(path, spec)
+        return _read_tdms(path, spec, needs)
     if suffix in MAT_SUFFIXES:
-        return _read_mat(path, spec)
-    return _read_text(path, spec, progress, progress_min_rows)
+        return _read_mat(path, spec, needs)
+    return _read_text(path, spec, progress, progress_min_rows, needs)

@@ -113,6 +113,9 @@ GOOD_CHI2 = 5.0
 
 RESPONSE_COLUMNS = ("acceleration_m_s2", "force_n")
 REQUIRED_COLUMNS = ("t_s", "voltage_v")
+#: what a test file must hold (:func:`shaker_env.daq.read`'s ``needs``): the columns above and one response
+TEST_NEEDS: tuple[tuple[tuple[str, ...], ...], ...] = (tuple(((c,),) for c in REQUIRED_COLUMNS)
+                                                       + (tuple((c,) for c in RESPONSE_COLUMNS),))
 PARAM_NAMES = ("k_a_n_per_v", "omega_a_rad_s", "xi_a", "epsilon_rad_s")
 
 
@@ -208,7 +211,7 @@ def read_test(path: str | Path, moving_mass_kg: float = ShakerParams.moving_mass
     if not (math.isfinite(moving_mass_kg) and moving_mass_kg > 0):
         raise IdentificationError(f"moving_mass_kg: expected a positive mass, got {moving_mass_kg!r}")
     try:
-        rec = daq.read(path, daq_spec)
+        rec = daq.read(path, daq_spec, needs=TEST_NEEDS)
         daq.check_rate(rec)
     except daq.DaqFileError as exc:
         raise IdentificationError(str(exc)) from None

@@ -255,14 +255,14 @@ def load(path: str | Path, *, progress: bool = False, daq_spec: Any = None,
     """Read a Loadsol ASCII export or a DAQ file, choosing the reader from the content (not the extension).
 
     Anything that is not a Loadsol export is read by :func:`shaker_env.daq.read` (CSV/TSV in any dialect,
-    ``.tdms``, ``.mat``; ``daq_spec`` the config's ``daq:`` block), which needs ``t_s`` plus ``force_n`` or
-    ``left_n``/``right_n`` (by name, alias or ``daq.columns``).
+    ``.tdms``, ``.mat``; ``daq_spec`` the config's ``reference.daq:`` block), which needs ``t_s`` plus ``force_n``
+    or ``left_n``/``right_n`` (by name, alias or ``daq.columns``; :data:`REFERENCE_NEEDS`).
 
     Args:
         path: the file.
         progress: show a tqdm bar on stderr while parsing a long Loadsol export (at least
             :data:`PROGRESS_MIN_ROWS` rows; only when stderr is a terminal, see :mod:`shaker_env.progress`).
-        daq_spec: the ``daq:`` block (column names, units, sensitivities) for a DAQ file.
+        daq_spec: the ``reference.daq:`` block (column names, units, sensitivities) for a DAQ file.
         max_duration_s: a recording whose first and last rows lie further apart is refused from those rows
             alone, before the file is read in full (:func:`peek_span_s`); :func:`prepare` checks it exactly.
 
@@ -657,12 +657,16 @@ def _parse_loadsol(path: str | Path, lines: list[str], progress: bool = False) -
     return Recording(t_s, feet["left"], feet["right"], fs_hz, sum(dropouts.values()), meta)
 
 
+#: what a reference file must hold (:func:`shaker_env.daq.read`'s ``needs``): time, and one force or both feet
+REFERENCE_NEEDS: tuple[tuple[tuple[str, ...], ...], ...] = ((("t_s",),), (("force_n",), ("left_n", "right_n")))
+
+
 def _parse_csv(path: str | Path, daq_spec: Any = None, progress: bool = False) -> Recording:
     """A delimited file through :func:`shaker_env.daq.read` (any dialect, units in the header), as a Recording."""
     from shaker_env import daq
 
     try:
-        rec = daq.read(path, daq_spec, progress=progress, progress_min_rows=PROGRESS_MIN_ROWS)
+        rec = daq.read(path, daq_spec, progress=progress, progress_min_rows=PROGRESS_MIN_ROWS, needs=REFERENCE_NEEDS)
     except daq.DaqFileError as exc:
         if "no column read as" in exc.detail:
             raise ReferenceFileError(path, f"unknown layout: expected {_LAYOUTS}", line=exc.line or 1) from None
