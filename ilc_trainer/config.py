@@ -614,6 +614,9 @@ class Config(_Section):
             except ValueError as exc:
                 text = _reference_daq_keys(str(exc)) if ref.daq is not None else str(exc)
                 where = "" if text.startswith(str(path)) else f"{path}: "
+                if ref.daq is None and (self.daq.columns or self.daq.units or self.daq.sensitivity):
+                    # before reference.daq: existed, the top-level block was applied to the reference too
+                    text += " (the top-level daq: reads the DAQ recordings only; map this file's columns in reference.daq:)"
                 raise ConfigError(f"{self.source}: reference.file: {where}{text}") from None
         try:
             out = references.synthetic(ref.synthetic, seed=ref.seed, fs_hz=ref.fs_hz,

@@ -140,6 +140,13 @@ def test_the_old_single_block_is_what_failed(plate_run, tmp_path):
     msg = str(info.value)
     assert "reference.daq.columns.t_s = 'Time': no such column, and this file needs t_s" in msg, msg
     assert "\n" not in msg
+    # a config of before, the reference's mapping in the top-level block: never applied to it, and said so
+    del cfg["reference"]["daq"]
+    cfg["daq"] = {"columns": {"force_n": "Fz", "t_s": "Zeit"}}
+    path.write_text(yaml.safe_dump(cfg))
+    with pytest.raises(ConfigError, match=r"missing column\(s\) force_n.*\(the top-level daq: reads the DAQ recordings only; map "
+                                          r"this file's columns in reference.daq:\)"):
+        load_config(path).build_reference()
 
 
 def test_an_absent_optional_column_is_named_and_a_required_one_refused(run_dir, tmp_path, capsys):
@@ -209,17 +216,17 @@ def test_the_reference_key_follows_its_mapping(plate_run, tmp_path):
     assert len(keys) == 2  # kN reads 1000 x the force: another reference
 
 
-@pytest.mark.parametrize(("dropped", "words"), [("displacement_m", "no displacement_m column, but play 1's recording "
-                                                 "had one ('AI2' [mm]"),
-                                                ("voltage_v", "no voltage_v column, but play 1's recording had one "
-                                                 "('AO0'")])
+@pytest.mark.parametrize(("dropped", "words"), [
+    ("displacement_m", "no displacement_m column, but play 1's recording had one ('AI2': the displacement"),
+    ("voltage_v", "no voltage_v column, but play 1's recording had one ('AO0': the loopback"),
+])
 def test_a_play_without_a_channel_the_earlier_plays_had_is_refused(run_dir, tmp_path, dropped, words):
     lab.next_play(run_dir, _export_csv(tmp_path / "p1.csv", _measure(run_dir, 1)))
     path = _export_csv(tmp_path / "p2.csv", _measure(run_dir, 2), drop=(dropped,))
     with pytest.raises(lab.LabError) as info:
         lab.next_play(run_dir, path)
     msg = str(info.value)
-    assert msg.startswith(str(path)) and words.replace("'AI2' [mm]", "'AI2'") in msg and "\n" not in msg, msg
+    assert msg.startswith(str(path)) and words in msg and "\n" not in msg, msg
     assert not (run_dir / "lab" / "play02" / "measured.json").exists()
     assert not (run_dir / "lab" / "play03").exists()
     # with the channel back, the play is taken

@@ -321,8 +321,9 @@ def _faulty(kind, meas, earlier, path, play_dir=None):
         return daq(path, meas, acceleration_m_s2=-acc)
     if kind == "mm":
         return daq(path, meas, displacement_m=1e3 * meas.displacement_m)
-    t = np.arange(0, meas.t_s[-1], 0.05)
-    atomic_write_csv(path, {"t_s": t, "acceleration_m_s2": np.interp(t, meas.t_s, acc)})
+    t = np.arange(0, meas.t_s[-1], 0.05)  # the channels the earlier plays had, at 20 Hz
+    atomic_write_csv(path, {"t_s": t, "acceleration_m_s2": np.interp(t, meas.t_s, acc),
+                            "displacement_m": np.interp(t, meas.t_s, meas.displacement_m)})
     return path
 
 
