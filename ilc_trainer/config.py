@@ -733,6 +733,9 @@ def _format_errors(exc: ValidationError, source: str) -> str:
             if rest and model is not None and head in model.model_fields:
                 # a section's check naming one of its fields: "ilc: v_max: ..." reads "ilc.v_max: ..."
                 key, msg, got_s = ".".join(str(p) for p in (*loc, head)), rest, ""
+            elif rest and loc and head.split(".", 1)[0] == str(loc[-1]):
+                # a check naming its own block's key ("daq.units.x: ..." from daq: or reference.daq:)
+                key, msg, got_s = ".".join([*(str(p) for p in loc[:-1]), head]), rest, ""
             elif err["type"] in ("less_than_equal", "less_than", "greater_than", "greater_than_equal"):
                 field = _model_at(loc).model_fields.get(str(loc[-1])) if _model_at(loc) is not None else None
                 if field is not None and field.description:

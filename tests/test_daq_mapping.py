@@ -201,7 +201,7 @@ def test_reference_daq_on_a_synthetic_reference_is_refused(tmp_path):
     assert "reference.daq: only for a file reference" in msg and "\n" not in msg, msg
     # a file reference's block is checked like the top-level one
     path.write_text(yaml.safe_dump({"reference": {"file": "x.csv", "daq": {"units": {"force_n": "g"}}}}))
-    with pytest.raises(ConfigError, match=r"daq.units.force_n: 'g' is a acceleration unit"):
+    with pytest.raises(ConfigError, match=r"c.yaml: reference.daq.units.force_n: 'g' is a acceleration unit"):
         load_config(path)
 
 
