@@ -112,7 +112,8 @@ def test_one_config_reads_a_force_plate_reference_and_the_daq_recordings(plate_r
     # play 2: the DAQ now exports TDMS with LabVIEW's channel names, mapped at lab next --set (channel and
     # group/channel); the reference, which has none of them, is not read with them
     p2 = _export_tdms(tmp_path / "play2.tdms", _measure(run_dir, 2))
-    assert main(["lab", "next", str(run_dir), "--measured", str(p2), "--set", "daq.columns.voltage_v=AO0 Drive", "--set", "daq.columns.acceleration_m_s2=Data/AI1 Accel",
+    assert main(["lab", "next", str(run_dir), "--measured", str(p2), "--set", "daq.columns.voltage_v=AO0 Drive",
+                 "--set", "daq.columns.acceleration_m_s2=Data/AI1 Accel",
                  "--set", "daq.columns.displacement_m=AI2 Disp"]) == 0
     reading = _measured_json(run_dir, 2)["reading"]
     assert reading["format"] == "tdms" and reading["columns"]["acceleration_m_s2"]["column"] == "AI1 Accel [g]"
