@@ -356,37 +356,58 @@ def correct(run: LabRun, model: ShakerModel, drive_full_v: np.ndarray, force_ful
     plan = plan or run.planning(model=model)
     named = {f"corner{i:02d}": (c, True) for i, c in enumerate(plan.corners)} | {
         name: (m, False) for name, m in plan.open_loop}
-    rows: list[Any] = []
-    taken: set[str] = set()
-    qp_s = 0.0
-    good: tuple[Any, np.ndarray, list[str]] | None = None  # the last solved step: its solution, x0 and rows
-    for round_ in range(lab_plan.ROW_ROUNDS + 1):
-        try:
-            sol, x0 = _step_qp(run, model, target, v_bound, limit, v0, force_full_n, displacement_full_m, terminal,
-                               tuple(rows))
-        except LabError:
-            if not rows:
-                raise
-            break  # the rows cannot all be met: keep the last step; the level then takes the rest
-        qp_s += sol.solve_s + sol.build_s
-        good = (sol, x0, sorted(taken))
+
+    def solve(rows: tuple[Any, ...]) -> tuple[Any, np.ndarray]:
+        return _step_qp(run, model, target, v_bound, limit, v0, force_full_n, displacement_full_m, terminal, rows)
+
+    def peaks(sol: Any) -> dict[str, float]:
         drive = np.clip(v0 + gain * sol.correction_v, -run.v_max_v, run.v_max_v)[:n_drive]
-        check = run.check_drive(model, drive, 1.0, drive_full_v, displacement_full_m, plan)
-        stroke = check.stroke_m
-        over = sorted(((peak, name) for name, peak in check.peaks_m.items()
-                       if name in named and name not in taken and peak > lab_plan.CORNER_SHARE * stroke), reverse=True)
-        if not over or len(rows) >= lab_plan.MAX_ROWS or round_ == lab_plan.ROW_ROUNDS:
-            break
-        for _, name in over[:lab_plan.ROWS_PER_ROUND]:
-            m, from_state = named[name]
-            rows.append(RobustSystem(m.linear_twin(), x0 if from_state else None, lab_plan.ROW_SHARE * stroke))
-            taken.add(name)
-    assert good is not None  # the first round has no rows, so it raised or solved
-    sol, x0, used = good
+        return run.check_drive(model, drive, 1.0, drive_full_v, displacement_full_m, plan).peaks_m
+
+    def row(name: str, x0: np.ndarray) -> Any:
+        m, from_state = named[name]
+        return RobustSystem(m.linear_twin(), x0 if from_state else None, lab_plan.ROW_SHARE * model.params.stroke_m)
+
+    good = _solve_with_rows(solve, peaks, row, named, model.params.stroke_m)
+    (sol, x0), used, qp_s = good
     drive = np.clip(v0 + gain * sol.correction_v, -run.v_max_v, run.v_max_v)[:n_drive]
     force = force_full_n + gain * (sol.force_n - force_full_n)
     disp = displacement_full_m + gain * (sol.displacement_m - x0)
     return Correction(drive, force, disp, qp_s, sol.certificate["status"], used)
+
+
+def _solve_with_rows(solve: Any, peaks: Any, row: Any, candidates: dict[str, Any],
+                     stroke_m: float) -> tuple[Any, list[str], float]:
+    """Solve, add the candidates the solution leaves beyond :data:`lab_plan.CORNER_SHARE` of the stroke as robust
+    rows (worst first, a few a round), solve again: ``(solve's answer, the rows' names, QP seconds)``.
+
+    ``solve(rows)`` returns ``(solution, x0)`` (raising :class:`LabError` where the rows cannot all be met: the
+    last solution is then kept, and the level takes the rest), ``peaks(solution)`` the planning set's peaks,
+    ``row(name, x0)`` the candidate's :class:`shaker_env.qp.RobustSystem`.
+    """
+    rows: list[Any] = []
+    taken: list[str] = []
+    qp_s = 0.0
+    good: tuple[Any, list[str]] | None = None
+    for round_ in range(lab_plan.ROW_ROUNDS + 1):
+        try:
+            answer = solve(tuple(rows))
+        except LabError:
+            if not rows:
+                raise
+            break
+        qp_s += answer[0].solve_s + answer[0].build_s
+        good = (answer, list(taken))
+        over = sorted(((peak, name) for name, peak in peaks(answer[0]).items()
+                       if name in candidates and name not in taken and peak > lab_plan.CORNER_SHARE * stroke_m),
+                      reverse=True)
+        if not over or len(rows) >= lab_plan.MAX_ROWS or round_ == lab_plan.ROW_ROUNDS:
+            break
+        for _, name in over[:lab_plan.ROWS_PER_ROUND]:
+            rows.append(row(name, answer[1]))
+            taken.append(name)
+    assert good is not None  # the first round has no rows: it solved or raised
+    return good[0], good[1], qp_s
 
 
 def _step_qp(run: LabRun, model: ShakerModel, target: np.ndarray, v_bound: np.ndarray, limit: float,
@@ -515,12 +536,51 @@ def init(run_dir: str | Path, level: float | None = None, overrides: list[str] |
             raise LabError(f"{run.run_dir / 'drive.csv'}: {drive.size} samples, the reference has {run.reference_n.size}")
         _freeze(run)
         reasons = [f"first play at {level:.0%} of the {run.config.name} drive"]
+        drive = _first_drive(run, drive, level, reasons)
         level = _lowered(run, run.check_drive(run.model, drive, level), level, reasons)
         full = run.model.simulate(np.concatenate([drive, np.zeros(run.n_runout)]))
         info = _write_play(run, 1, level, drive, full.force_n, full.displacement_m,
                            {"source": "offline drive", "model": "nominal", "reasons": reasons}, run.model)
         write_status(run)
         return info
+
+
+def _first_drive(run: LabRun, drive_v: np.ndarray, level: float, reasons: list[str]) -> np.ndarray:
+    """Play 1's full-level drive: the run's own, or, where a corner of the plausibility region would leave the
+    stroke at ``level``, the QP's drive for the reference at that level with the binding corners as robust rows
+    (from rest): the first play keeps its level and is shaved only where a plausible shaker would hit the stops."""
+    from shaker_env.qp import RobustSystem
+
+    plan = run.planning()
+    if checks.safe_level(run.check_drive(run.model, drive_v, level, plan=plan), level, run.v_max_v) >= level:
+        return drive_v
+    n = drive_v.size
+    pad = np.zeros(run.n_runout)
+    target = np.concatenate([level * run.target_n, pad])
+    v_bound = np.concatenate([np.full(n, run.v_max_v), pad])
+    stroke = run.model.params.stroke_m
+    named = {f"corner{i:02d}": c for i, c in enumerate(plan.corners)} | dict(plan.open_loop)
+
+    def solve(rows: tuple[Any, ...]) -> tuple[Any, None]:
+        try:
+            return solve_qp(run.model, target, v_bound, run.stroke_limit_m(), optimise_offset=False, end_at_rest=True,
+                            tolerance=STEP_TOLERANCE, error_variables=False, robust=rows,
+                            limits=run.config.drive_limits(), fs_hz=run.fs_hz), None
+        except OptimalSolveError as exc:
+            raise LabError(f"the first play's drive could not be solved at {level:.0%}: {exc}") from None
+
+    def peaks(sol: Any) -> dict[str, float]:
+        return run.check_drive(run.model, sol.correction_v[:n] / level, level, plan=plan).peaks_m
+
+    try:
+        (sol, _), used, _ = _solve_with_rows(solve, peaks, lambda name, _x0: RobustSystem(
+            named[name].linear_twin(), None, lab_plan.ROW_SHARE * stroke), named, stroke)
+    except LabError as exc:
+        reasons.append(f"{exc}: the run's drive is played, at a lowered level")
+        return drive_v
+    reasons.append(f"drive solved again at {level:.0%} with {', '.join(used) or 'no'} corner(s) of the plausibility "
+                   "region as robust rows, rather than lowering the level")
+    return np.clip(sol.correction_v[:n], -run.v_max_v, run.v_max_v) / level
 
 
 def _freeze(run: LabRun) -> None:
@@ -1050,7 +1110,9 @@ def simulate(run_dir: str | Path, plant: Any, n_plays: int, *, level: float | No
     Each play's drive is read from its ``drive.csv`` (as a DAQ would play it), the plant's measurement
     is written as ``playNN/daq.csv`` in the DAQ format, and ``lab next`` reads it from there. With
     ``judge`` each row also holds the plant's noise-free response: ``plant_rmse_n`` (scaled to full
-    level, best pure time shift), its ratio to the plant's own optimum and the peak displacement.
+    level, best pure time shift) and its ratio to the plant's own optimum, ``played_rmse_n`` and
+    ``ratio_as_played`` (the play as played, at its level, against the whole reference), the peak
+    displacement and the peak voltage.
     """
     from tqdm.auto import tqdm
 
@@ -1072,8 +1134,11 @@ def simulate(run_dir: str | Path, plant: Any, n_plays: int, *, level: float | No
             clean = plant.response(drive)
             n = drive.size
             rm, shift = shift_rmse_n(info["level"] * run.target_n, clean.force_n[:n], max_shift)
+            played, _ = shift_rmse_n(run.target_n, clean.force_n[:n], max_shift)  # at its level, whole reference
             row.update(plant_rmse_n=rm / info["level"], plant_optimum_rmse_n=optimum,
                        ratio=(rm / info["level"]) / optimum if optimum else None, shift_samples=shift,
+                       played_rmse_n=played, ratio_as_played=played / optimum if optimum else None,
+                       peak_voltage_v=float(np.max(np.abs(drive))),
                        plant_peak_displacement_m=float(np.max(np.abs(clean.displacement_m))),
                        stroke_exceeded=bool(np.max(np.abs(clean.displacement_m)) > plant.params.stroke_m))
         result = next_play(run_dir, daq)

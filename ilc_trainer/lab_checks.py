@@ -456,14 +456,23 @@ def drive_check(model: ShakerModel, corners: list[ShakerModel], drive_v: np.ndar
     base[:base_displacement_m.size] = base_displacement_m
     peaks = {}
     for name, m in [("model", model), *((f"corner{i:02d}", c) for i, c in enumerate(corners))]:
-        x = base + m.linear_twin().simulate(delta).displacement_m
-        peaks[name] = level * float(np.max(np.abs(x)))
+        peaks[name] = level * float(np.max(np.abs(base + linear_displacement_m(m, delta))))
     if open_loop:
         whole = np.zeros(horizon)
         whole[:drive_v.size] = drive_v
         for name, m in open_loop:
-            peaks[name] = level * float(np.max(np.abs(m.linear_twin().simulate(whole).displacement_m)))
+            peaks[name] = level * float(np.max(np.abs(linear_displacement_m(m, whole))))
     return DriveCheck(level * float(np.max(np.abs(drive_v))), peaks, limit_m, model.params.stroke_m)
+
+
+def linear_displacement_m(model: ShakerModel, drive_v: np.ndarray) -> np.ndarray:
+    """``model``'s displacement for ``drive_v`` by superposition, without the amplifier's saturation: a
+    full-level drive or a difference of two drives may exceed +-5 V where the played drive never does, and a
+    saturated prediction of it would not be the played drive's prediction scaled."""
+    from scipy import signal
+
+    b, a = model.transfer_function("displacement")
+    return signal.lfilter(b, a, drive_v)
 
 
 #: a drive may exceed a bound by this share and still pass: the correction QP meets the stroke to ~5 µm

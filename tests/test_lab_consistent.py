@@ -157,8 +157,20 @@ def test_the_trend_interval_is_students_t():
     assert slope == pytest.approx(0.0, abs=1e-12) and 0 < half < np.inf
 
 
-def test_a_drifting_shaker_is_named_and_never_converged(run_dir, tmp_path):
+@pytest.fixture(scope="module")
+def walk_v2_run(tmp_path_factory):
+    """A 6 s version-2 walk (the optimum leaves ~46 N: a drift of 1 % per play is small beside it, as on real
+    walking, so the loop keeps playing and the rule, not the abort, speaks)."""
+    from conftest import finished_run
+
+    cfg = json.loads(json.dumps(LAB_CONFIG))
+    cfg["reference"].update(version=2, duration_s=6.0)
+    return finished_run(tmp_path_factory.mktemp("walkv2"), cfg)
+
+
+def test_a_drifting_shaker_is_named_and_never_converged(walk_v2_run, tmp_path):
     """The gain falls 1 % per play (a warming amplifier): the loop names the drift and never says converged."""
+    run_dir = copy_run(walk_v2_run, tmp_path / "run")
     base = plant_for(run_dir, mismatch_pct=3, seed=11, noise_force_n=0.2)
     lab.init(run_dir)
     results = []
@@ -197,6 +209,14 @@ def test_a_drive_that_fails_the_write_check_is_never_written_whatever_the_level_
     plant = plant_for(run_dir, mismatch_pct=3, seed=11)
     monkeypatch.setattr(lab_checks, "safe_level", lambda check, level, v_max: level)  # the level rule bypassed
     monkeypatch.setattr(lab, "_next_level", lambda run, k, level, disp, err: (1.0, ["forced to 100 %"]))
+    correct = lab.correct
+
+    def too_big(*args, **kwargs):  # a correction far beyond the stroke (twice the QP's, within 5 V)
+        step = correct(*args, **kwargs)
+        step.drive_v = np.clip(2.0 * step.drive_v, -V_MAX, V_MAX)
+        return step
+
+    monkeypatch.setattr(lab, "correct", too_big)
     before = sorted(p.name for p in (run_dir / "lab").iterdir())
     with pytest.raises(lab.LabError, match="nothing written"):
         lab.next_play(run_dir, recording(tmp_path / "d.csv", plant, drive_of(run_dir, 1)))
@@ -218,12 +238,12 @@ def test_the_frozen_voltage_bound_is_what_every_later_play_keeps(lab_finished_ru
     assert limits["v_max_v"] == 4.0 and "max_change_from_identified_pct" in limits
 
 
-def test_the_open_loop_prediction_of_the_identified_shaker_is_always_checked(run_dir):
+def test_the_open_loop_predictions_join_the_plan_once_the_refit_departs(run_dir):
     run = lab.open_run(run_dir)
-    plan = run.planning()
-    assert [name for name, _ in plan.open_loop] == ["identified (open loop)"]
+    assert run.planning().open_loop == []  # the refit trusted while it stays near the identified shaker
     departed = run.planning(model=run.model, departed=True)
-    assert len(departed.open_loop) == 2 + 16
+    names = [name for name, _ in departed.open_loop]
+    assert names[:2] == ["identified (open loop)", "refit (open loop)"] and len(names) == 2 + 16
     region = lab_plan.Region(run.model.params, 5.0, include=lab_plan.dataclasses.replace(
         run.model.params, k_a_n_per_v=1.2 * run.model.params.k_a_n_per_v))
     lo, hi = region.bounds("k_a_n_per_v")

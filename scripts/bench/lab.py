@@ -1,12 +1,15 @@
-"""Benchmark of the lab loop: one ``lab next`` correction step on a 20 s reference, and the loop on a few plants.
+"""Benchmark of the lab loop: exp06/11/13/15 (version 2) on seeded plants +-10 % and +-20 % off the model.
 
-Targets (issue 9): one correction step (alignment, checks and the QP step; not the optional refit or
-the figures) <= 2 s for a 20 s reference (``next_s``: the whole step, refit and the model's optimum
-included, is reported beside it); with every parameter up to +-10 % off, <= 1.10 x the plant's
-own optimum within 4 plays, no play beyond the stroke. The loop runs through the files exactly as on
-hardware (``ilc_trainer.lab.simulate``). The full sweep is ``scripts/robustness.py``.
+Targets (issues 9, 26, 27): with a displacement sensor (1 N force and 0.1 mm displacement noise), each
+play's own RMSE against the whole reference, at the level it was played, within 1.02 x the plant's own
+constrained optimum by play 2 at +-10 % and by play 3 at +-20 % (the ratio scaled by the level, as the
+earlier benchmark reported it, beside it); no play beyond +-5 V or the stroke on the plant; one whole
+``lab next`` (alignment, checks, refit, the QP step with the planning set's rows, the model's optimum;
+not the writing) <= 2 s (median) on exp11's 20 s reference. The loop runs through the files exactly as
+on hardware (``ilc_trainer.lab.simulate``). The full sweep with more plays is ``scripts/robustness.py``.
 
-Run as ``python scripts/bench/lab.py [--quick]`` or through ``scripts/benchmark.py``.
+Run as ``python scripts/bench/lab.py [--quick] [--plants 10]`` or through ``scripts/benchmark.py --only lab``
+(about 40 min on 2 cores; ``--quick``: exp13 only, 2 plants at +-10 %).
 """
 
 from __future__ import annotations
@@ -25,65 +28,94 @@ _ROOT = Path(__file__).resolve().parents[2]
 if str(_ROOT) not in sys.path:
     sys.path.insert(0, str(_ROOT))
 
-#: the issue's target for one correction step on a 20 s reference, s
-STEP_TARGET_S = 2.0
-#: the issue's target ratio to the plant's optimum within 4 plays at +-10 %
-RATIO_TARGET = 1.10
+#: the target for one whole ``lab next`` on a 20 s reference (median), s
+NEXT_TARGET_S = 2.0
+#: the target ratio to the plant's optimum, and the play by which each band must reach it
+RATIO_TARGET = 1.02
+BY_PLAY = {10.0: 2, 20.0: 3}
+EXPERIMENTS = ("exp06", "exp11", "exp13", "exp15")
+PLAYS = 3
+STROKE_M, V_MAX = 0.08, 5.0
 
 
-def run(quick: bool = False) -> dict[str, Any]:
-    """The optimum's drive of exp11 (walking, 20 s; 5 s with ``quick``), then the loop on +-10 % plants."""
+def run(quick: bool = False, plants: int = 10) -> dict[str, Any]:
+    """The optimum's drive of each experiment, then ``lab simulate`` on ``plants`` seeded plants per band."""
+    from tqdm.auto import tqdm
+
     from baselines import optimal
     from ilc_trainer import lab
     from ilc_trainer.config import load_config
     from ilc_trainer.outputs import write_run
 
-    overrides = ["output.rerun=off", "output.figures=false"] + (["reference.duration_s=5"] if quick else [])
-    seeds = (0,) if quick else (0, 1, 2)
-    rows = []
+    experiments = ("exp13",) if quick else EXPERIMENTS
+    bands = (10.0,) if quick else tuple(BY_PLAY)
+    seeds = range(2 if quick else plants)
+    overrides = ["output.rerun=off", "output.figures=false"]
+    rows: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as tmp:
-        base = Path(tmp) / "run"
-        cfg = load_config(_ROOT / "configs" / "exp11.yaml", overrides, {"output.dir": str(base)})
-        t0 = time.perf_counter()
-        result = optimal.run(cfg)
-        method_s = time.perf_counter() - t0
-        write_run(result, cfg, base, figures=False)
-        n_samples = int(result.drive_v.size)
-        for seed in seeds:
-            work = Path(tmp) / f"plant{seed}"
-            work.mkdir()
-            for name in ("config.yaml", "metrics.json", "drive.csv", "force.csv"):
-                (work / name).write_bytes((base / name).read_bytes())
-            plant = load_config(work / "config.yaml").build_plant({"mismatch_pct": 10, "seed": seed,
-                                                                   "noise_force_n": 1.0})
-            plays = lab.simulate(work, plant, 4, progress=False)
-            rows.append({"plant_seed": seed, "ratios": [p["ratio"] for p in plays],
-                         "step_s": [p["step_s"] for p in plays], "next_s": [p["next_s"] for p in plays],
-                         "levels": [p["level"] for p in plays],
-                         "stroke_exceeded": any(p["stroke_exceeded"] for p in plays),
-                         "plant_optimum_rmse_n": plays[0]["plant_optimum_rmse_n"]})
-    steps = [s for r in rows for s in r["step_s"]]
-    nexts = [s for r in rows for s in r["next_s"]]
-    after4 = [r["ratios"][-1] for r in rows]
-    targets = {"lab: no play beyond the stroke": not any(r["stroke_exceeded"] for r in rows)}
+        bar = tqdm(total=len(experiments) * len(bands) * len(seeds), desc="lab benchmark")
+        for name in experiments:
+            base = Path(tmp) / name
+            cfg = load_config(_ROOT / "configs" / f"{name}.yaml", overrides, {"output.dir": str(base)})
+            write_run(optimal.run(cfg), cfg, base, figures=False)
+            for band in bands:
+                for seed in seeds:
+                    work = Path(tmp) / f"{name}-{band:g}-{seed}"
+                    work.mkdir()
+                    for f in ("config.yaml", "metrics.json", "drive.csv", "force.csv"):
+                        (work / f).write_bytes((base / f).read_bytes())
+                    plant = load_config(work / "config.yaml").build_plant(
+                        {"mismatch_pct": band, "seed": seed, "noise_force_n": 1.0, "noise_displacement_m": 1e-4})
+                    plays = lab.simulate(work, plant, PLAYS, progress=False)
+                    rows.append({"experiment": name, "band_pct": band, "plant_seed": seed,
+                                 "ratio_as_played": [p["ratio_as_played"] for p in plays],
+                                 "ratio_scaled": [p["ratio"] for p in plays],
+                                 "levels": [p["level"] for p in plays], "next_s": [p["next_s"] for p in plays],
+                                 "step_s": [p["step_s"] for p in plays],
+                                 "peak_displacement_m": max(p["plant_peak_displacement_m"] for p in plays),
+                                 "peak_voltage_v": max(p["peak_voltage_v"] for p in plays),
+                                 "plant_optimum_rmse_n": plays[0]["plant_optimum_rmse_n"]})
+                    bar.update()
+        bar.close()
+    unsafe = [r for r in rows if r["peak_displacement_m"] > STROKE_M or r["peak_voltage_v"] > V_MAX * (1 + 1e-9)]
+    targets = {"lab: no play beyond +-5 V or the stroke on the plant": not unsafe}
+    summary = {}
+    for band in bands:
+        k = BY_PLAY[band]
+        got = [r for r in rows if r["band_pct"] == band]
+        played = [r["ratio_as_played"][k - 1] for r in got]
+        scaled = [r["ratio_scaled"][k - 1] for r in got]
+        summary[f"{band:g}"] = {"by_play": k, "plants": len(got), "as_played_mean": float(np.mean(played)),
+                                "as_played_max": float(np.max(played)), "scaled_mean": float(np.mean(scaled)),
+                                "scaled_max": float(np.max(scaled)),
+                                "share_within_target": float(np.mean([v <= RATIO_TARGET for v in played])),
+                                "per_experiment_max": {e: float(max(r["ratio_as_played"][k - 1] for r in got
+                                                                    if r["experiment"] == e)) for e in experiments}}
+        if not quick:
+            targets[f"lab: +-{band:g} % plants within {RATIO_TARGET:g} x their optimum by play {k} (as played)"] = \
+                bool(max(played) <= RATIO_TARGET)
+    nexts = [s for r in rows if r["experiment"] == ("exp13" if quick else "exp11") for s in r["next_s"]]
+    steps = [s for r in rows if r["experiment"] == ("exp13" if quick else "exp11") for s in r["step_s"]]
     if not quick:
-        targets[f"lab: one correction step on a 20 s reference <= {STEP_TARGET_S:g} s (median)"] = \
-            bool(np.median(steps) <= STEP_TARGET_S)
-        targets[f"lab: +-10 % plants within {RATIO_TARGET:g} x their optimum after 4 plays"] = \
-            bool(max(after4) <= RATIO_TARGET)
-    return {"targets_met": targets, "n_samples": n_samples, "method": "optimal (robust, exp11)",
-            "method_s": method_s, "step_s_median": float(np.median(steps)), "step_s_max": float(np.max(steps)),
-            # the whole lab next but its writing: the refit and the current model's optimum (cached) too
+        targets[f"lab: one whole lab next on a 20 s reference <= {NEXT_TARGET_S:g} s (median)"] = \
+            bool(np.median(nexts) <= NEXT_TARGET_S)
+    return {"targets_met": targets, "experiments": list(experiments), "bands": summary,
             "next_s_median": float(np.median(nexts)), "next_s_max": float(np.max(nexts)),
-            "ratio_after_4_max": float(max(after4)), "ratio_after_4_mean": float(np.mean(after4)), "plants": rows}
+            "step_s_median": float(np.median(steps)), "step_s_max": float(np.max(steps)),
+            "unsafe_plants": [{k: r[k] for k in ("experiment", "band_pct", "plant_seed")} for r in unsafe],
+            "plants": rows, "wall_note": "measured with the machine's other load (load_avg_1min)"}
 
 
 def main(argv: list[str] | None = None) -> int:
     """Print the benchmark as JSON."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="5 s reference, one plant")
+    parser.add_argument("--quick", action="store_true", help="exp13 only, 2 plants at +-10 %")
+    parser.add_argument("--plants", type=int, default=10, help="seeded plants per band (default 10)")
     args = parser.parse_args(argv)
-    json.dump(run(quick=args.quick), sys.stdout, indent=2)
+    t0 = time.perf_counter()
+    out = run(quick=args.quick, plants=args.plants)
+    out["wall_s"] = time.perf_counter() - t0
+    json.dump(out, sys.stdout, indent=2)
     print()
     return 0
 
