@@ -59,7 +59,7 @@ import yaml
 from baselines import registry
 from baselines.common import EXACT_RMSE_REL
 from ilc_trainer.config import load_config
-from shaker_env.io import atomic_write_png, atomic_write_text
+from shaker_env.io import YAMLInputError, atomic_write_png, atomic_write_text, load_yaml, read_json
 
 #: metric columns, in table order (all read from each run's metrics.json)
 METRICS: tuple[str, ...] = ("rmse_n", "r", "e", "c", "opr_pct", "peak_displacement_m", "wall_s")
@@ -321,7 +321,7 @@ def finished(task: Task) -> dict[str, Any] | None:
     """
     path = Path(task.run_dir) / TASK_FILE
     try:
-        rec = json.loads(path.read_text())
+        rec = read_json(path)
     except (OSError, ValueError):
         return None
     if not isinstance(rec, dict) or rec.get("version") != TASK_FILE_VERSION:
@@ -618,8 +618,8 @@ def _fix_output_dir(run_dir: Path) -> None:
     if not path.is_file():
         return
     try:
-        cfg = yaml.safe_load(path.read_text())
-    except yaml.YAMLError:
+        cfg = load_yaml(path.read_text(), str(path))
+    except (OSError, YAMLInputError):
         return
     if isinstance(cfg, dict) and isinstance(cfg.get("output"), dict) and "dir" in cfg["output"]:
         cfg["output"]["dir"] = str(run_dir)
@@ -734,7 +734,7 @@ def _run_metrics(run_dir: str | Path) -> dict[str, Any]:
         rec_path = Path(run_dir) / TASK_FILE
         if not rec_path.is_file():
             raise
-        rec = json.loads(rec_path.read_text())
+        rec = read_json(rec_path)
         if not isinstance(rec, dict) or not isinstance(rec.get("metrics"), dict):
             raise ValueError(f"{rec_path}: no metrics in the task record") from None
         return rec["metrics"]
@@ -1122,8 +1122,8 @@ def load_sweep(path: str | Path) -> SweepDefinition:
     """
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+        data = load_yaml(path.read_text(encoding="utf-8"), str(path))
+    except (OSError, UnicodeDecodeError, YAMLInputError) as exc:
         raise CompareError(f"{path}: cannot read the sweep definition: {exc}") from None
     known = {"configs", "methods", "repeats", "settings_from", "set", "timesteps"}
     if not isinstance(data, dict):
@@ -1154,8 +1154,8 @@ def load_sweep(path: str | Path) -> SweepDefinition:
         src = Path(str(data["settings_from"]))
         src = src if src.is_absolute() else base / src
         try:
-            settings = yaml.safe_load(src.read_text()) or {}
-        except (OSError, yaml.YAMLError) as exc:
+            settings = load_yaml(src.read_text(), str(src)) or {}
+        except (OSError, YAMLInputError) as exc:
             raise CompareError(f"{path}: settings_from: cannot read {src}: {exc}") from None
         for key in SETTINGS_KEYS:
             if key in settings:

@@ -22,8 +22,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
+from shaker_env.io import YAMLInputError, load_yaml
 from shaker_env.score import Evaluation, evaluate_policy
 
 ALGOS = ("ppo", "sac", "td3")
@@ -44,8 +44,8 @@ def load_hyperparams(algo: str, env_id: str, path: str | Path | None = None) -> 
         raise HyperparamError(f"algo: expected one of {ALGOS}, got {algo!r}")
     file = Path(path) if path is not None else CONFIG_DIR / f"{algo}.yaml"
     try:
-        doc = yaml.safe_load(file.read_text())
-    except (OSError, yaml.YAMLError) as exc:
+        doc = load_yaml(file.read_text(), str(file))
+    except (OSError, YAMLInputError) as exc:
         raise HyperparamError(f"{file}: cannot read the hyper-parameters: {exc}") from None
     if not isinstance(doc, dict) or env_id not in doc:
         keys = ", ".join(doc) if isinstance(doc, dict) else "none"

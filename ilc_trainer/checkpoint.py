@@ -23,7 +23,7 @@ import numpy as np
 import torch
 
 from ilc_trainer.state import RefineState, TrainerState
-from shaker_env.io import atomic_savez, atomic_write_bytes, atomic_write_json
+from shaker_env.io import atomic_savez, atomic_write_bytes, atomic_write_json, read_json
 from shaker_env.io import samples_sha256 as reference_hash  # noqa: F401 (a resumed run's reference check)
 
 if TYPE_CHECKING:
@@ -246,7 +246,7 @@ def load(run_dir: Path, state: TrainerState, config: Config, n_samples: int | No
         raise FileNotFoundError(f"{run_dir}: no checkpoint to resume from ({path} is missing)")
     remove_stale_temporaries(run_dir)
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        doc = read_json(path)
     except (OSError, UnicodeDecodeError, ValueError) as exc:
         raise CheckpointError(f"{path}: damaged checkpoint ({exc})") from None
     if not isinstance(doc, dict):

@@ -39,7 +39,7 @@ import numpy as np
 
 from ilc_trainer.cli_common import run_cli
 from ilc_trainer.config import ConfigError, load_config
-from shaker_env.io import atomic_write_bytes, atomic_write_json, read_csv
+from shaker_env.io import atomic_write_bytes, atomic_write_json, read_csv, read_json
 from shaker_env.limits import simulate_with_runout, voltage_limit_v
 
 FORMATS = ("csv", "npy", "wav")
@@ -182,7 +182,7 @@ def _check_outputs(out: Path, sidecar: Path, overwrite: bool) -> None:
     if not existing:
         return
     try:
-        doc = json.loads(sidecar.read_text()) if sidecar.exists() else None
+        doc = read_json(sidecar) if sidecar.exists() else None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         doc = None
     ours = isinstance(doc, dict) and doc.get("file") == out.name and isinstance(doc.get("sha256"), str)
@@ -215,7 +215,7 @@ def _play_model(play_dir: Path, config: Any, play: int) -> tuple[Any, str]:
 
     def read(path: Path) -> Any:
         try:
-            return json.loads(path.read_text())
+            return read_json(path)
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise ExportError(f"{path}: cannot be read ({exc})") from None
 
@@ -335,7 +335,7 @@ def export(run_dir: str | Path, out: str | Path, *, play: int | None = None, fmt
         delta = np.concatenate([faded - drive, np.zeros(max(0, pred_x.size - drive.size))])[:pred_x.size]
         sim = model.simulate(delta)
         predicted_force = (pred_f + sim.force_n)[:drive.size]
-        level = float(json.loads((source.parent / "play.json").read_text()).get("level", 1.0)) \
+        level = float(read_json(source.parent / "play.json").get("level", 1.0)) \
             if (source.parent / "play.json").is_file() else 1.0
         target = level * np.asarray(read_csv(run_dir / "force.csv")["reference_n"], dtype=float)[:drive.size]
     if target.size != predicted_force.size:

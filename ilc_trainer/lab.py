@@ -41,7 +41,6 @@ no-op, so a crash between two steps loses nothing.
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -70,11 +69,14 @@ from ilc_trainer.lab_run import (  # noqa: F401 (the loop's public names)
 )
 from shaker_env.identify import IdentificationError, fit_time_domain
 from shaker_env.io import (
+    InputFileError,
     atomic_savez,
     atomic_write_bytes,
     atomic_write_csv,
     atomic_write_json,
+    check_input_file,
     read_csv,
+    read_json,
     seal,
 )
 from shaker_env.metrics import best_offset_n, evaluate, scalar_metrics
@@ -481,6 +483,12 @@ def next_play(run_dir: str | Path, measured: str | Path, overrides: list[str] | 
     """``lab next``: take the response to the last play and write the next one (see the module docstring)."""
     run = open_run(run_dir, overrides, "lab next")
     measured = Path(measured)
+    try:  # before its bytes are hashed: a FIFO never ends, a file beyond the size bound would be read whole
+        check_input_file(measured)
+    except FileNotFoundError:
+        pass  # named by the step, with the play it was meant for
+    except InputFileError as exc:
+        raise LabError(f"{exc} (the DAQ recording of the last play)") from None
     with lab_lock(run, "lab next"):
         history = plays(run)
         if not history:
@@ -843,8 +851,8 @@ def model_optimum_rmse_n(run: LabRun, model: ShakerModel) -> float:
 
     path = run.lab_dir / OPTIMUM_NAME
     try:
-        cached = json.loads(path.read_text()) if path.is_file() else None
-    except (OSError, json.JSONDecodeError):
+        cached = read_json(path) if path.is_file() else None
+    except (OSError, ValueError):
         cached = None
     p = model.params
     if isinstance(cached, dict) and isinstance(cached.get("params"), dict):

@@ -33,7 +33,6 @@ the corners of the plausibility region around the run's shaker, predicted from t
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -42,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from shaker_env.daq import unit_hint
-from shaker_env.io import atomic_write_json, seal, seal_broken
+from shaker_env.io import atomic_write_json, read_json, seal, seal_broken
 from shaker_env.model import ShakerModel
 from shaker_env.params import ShakerParams
 
@@ -125,8 +124,8 @@ def read_limits(lab_dir: Path) -> dict[str, Any] | None:
     if not path.is_file():
         return None
     try:
-        doc = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+        doc = read_json(path)
+    except (OSError, ValueError) as exc:  # ValueError: not UTF-8, not JSON, nested too deep
         raise LabError(f"{path}: cannot be read ({exc}); the lab's limits are unknown, nothing is played") from None
     if not isinstance(doc, dict) or "v_max_v" not in doc or "stroke_limit_m" not in doc:
         raise LabError(f"{path}: not a limits file of this project")

@@ -17,11 +17,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from ilc_trainer import lab
 from ilc_trainer.cli_common import run_cli
 from ilc_trainer.config import ConfigError, load_config
+from shaker_env.io import load_yaml
 
 METHODS = ("ilc", "optimal", "twr")
 
@@ -61,8 +60,6 @@ def build_parser() -> argparse.ArgumentParser:
 def _plant_spec(path: Path | None) -> dict[str, Any] | None:
     if path is None:
         return None
-    from shaker_env.io import load_yaml
-
     try:
         data = load_yaml(path.read_text(), str(path))  # YAML 1.2 numbers, no alias bombs
     except FileNotFoundError:
@@ -87,8 +84,8 @@ def _check_same_run(out: Path, config: Any, method: str) -> None:
         raise ConfigError(f"{out}: holds a {manifest['method']} run, not {method}: lab simulate continues a run only "
                           "with its own method and config; choose another --out")
     try:
-        saved = yaml.safe_load((out / "config.yaml").read_text(encoding="utf-8"))
-    except (OSError, yaml.YAMLError) as exc:
+        saved = load_yaml((out / "config.yaml").read_text(encoding="utf-8"), str(out / "config.yaml"))
+    except (OSError, ValueError) as exc:  # ValueError: YAMLInputError, not UTF-8
         raise ConfigError(f"{out / 'config.yaml'}: the run's config cannot be read ({exc})") from None
     current = json.loads(json.dumps(config.to_dict(), default=str))
     saved = saved if isinstance(saved, dict) else {}

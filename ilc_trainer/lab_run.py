@@ -14,7 +14,7 @@ import numpy as np
 from ilc_trainer import lab_checks as checks
 from ilc_trainer.config import Config, LabConfig, load_config
 from ilc_trainer.lab_checks import LabError
-from shaker_env.io import read_csv, samples_sha256, seal_broken
+from shaker_env.io import read_csv, read_json, samples_sha256, seal_broken
 from shaker_env.limits import runout_samples, voltage_limit_v
 from shaker_env.model import ShakerModel
 
@@ -112,7 +112,7 @@ def open_run(run_dir: str | Path, overrides: list[str] | tuple[str, ...] = (), v
             raise LabError(f"{run_dir}: not a finished run directory ({path.name} is missing)")
     config = load_config(cfg_path, list(overrides))
     try:
-        metrics = json.loads(metrics_path.read_text())
+        metrics = read_json(metrics_path)
         offset = float(metrics.get("offset_n", 0.0))
     except (json.JSONDecodeError, TypeError, ValueError) as exc:
         raise LabError(f"{metrics_path}: not a metrics file of this project ({exc})") from None
@@ -154,8 +154,8 @@ def read_drive(path: Path) -> np.ndarray:
 
 def _read_json(path: Path) -> dict[str, Any]:
     try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+        data = read_json(path)
+    except (OSError, ValueError) as exc:  # ValueError: not UTF-8, not JSON, nested too deep
         raise LabError(f"{path}: cannot be read ({exc})") from None
     if not isinstance(data, dict):
         raise LabError(f"{path}: expected a JSON object")

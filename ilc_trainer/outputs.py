@@ -15,7 +15,7 @@ import numpy as np
 import yaml
 
 from shaker_env.capacity import verdicts
-from shaker_env.io import atomic_write_csv, atomic_write_json, atomic_write_text, read_csv
+from shaker_env.io import atomic_write_csv, atomic_write_json, atomic_write_text, read_csv, read_json
 from shaker_env.limits import Runout
 from shaker_env.metrics import evaluate, scalar_metrics
 from shaker_env.references import Reference
@@ -105,10 +105,8 @@ def metrics_document(result: RunResult, tolerance_n: float = 10.0) -> dict[str, 
 
 def run_capacity(run_dir: str | Path) -> dict[str, Any] | None:
     """The capacity verdict a run directory's ``metrics.json`` holds (``capacity``), or None."""
-    import json
-
     try:
-        cap = json.loads((Path(run_dir) / "metrics.json").read_text()).get("capacity")
+        cap = read_json(Path(run_dir) / "metrics.json").get("capacity")
     except (OSError, ValueError, AttributeError):
         return None
     return cap if isinstance(cap, dict) else None
@@ -157,13 +155,11 @@ def write_run(result: RunResult, config: Any, run_dir: str | Path, figures: bool
 
 def read_run(run_dir: str | Path) -> dict[str, Any]:
     """Read a run directory's ``metrics.json`` and CSVs into plain arrays (for compare and view)."""
-    import json
-
     run_dir = Path(run_dir)
     metrics_path = run_dir / "metrics.json"
     if not metrics_path.exists():
         raise FileNotFoundError(f"{run_dir}: not a run directory (no metrics.json)")
-    metrics = json.loads(metrics_path.read_text())
+    metrics = read_json(metrics_path)
     force = read_csv(run_dir / "force.csv")
     drive = read_csv(run_dir / "drive.csv")
     return {"metrics": metrics, "force": force, "drive": drive, "dir": run_dir}

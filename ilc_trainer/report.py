@@ -14,7 +14,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from shaker_env.io import atomic_write_text, load_yaml
+from shaker_env.io import atomic_write_text, load_yaml, read_json
 from shaker_env.metrics import ACCEPTANCE
 
 #: Figures in display order, with captions (others found in the run directory follow, by name).
@@ -40,7 +40,7 @@ def read_metrics(run_dir: str | Path) -> dict[str, Any]:
     if not path.is_file():
         raise ReportError(f"{path}: missing (not a run directory?)")
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        data = read_json(path)
     except json.JSONDecodeError as exc:
         raise ReportError(f"{path}: line {exc.lineno}: not valid JSON ({exc.msg})") from None
     if not isinstance(data, dict):

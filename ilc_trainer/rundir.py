@@ -40,7 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from shaker_env.io import atomic_write_bytes, atomic_write_json
+from shaker_env.io import atomic_write_bytes, atomic_write_json, load_json, load_yaml, read_json
 
 PROJECT = "shaker-grf"
 MANIFEST = "manifest.json"
@@ -94,7 +94,7 @@ def read_manifest(run_dir: str | Path) -> dict[str, Any] | None:
     """The directory's manifest, or ``None`` when it has none (or none this project wrote)."""
     path = Path(run_dir) / MANIFEST
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        doc = read_json(path)
     except (OSError, ValueError):
         return None
     return doc if isinstance(doc, dict) and doc.get("project") == PROJECT else None
@@ -122,12 +122,10 @@ def is_earlier_run(run_dir: str | Path) -> bool:
 
 def _json_or_yaml(path: Path, yaml_file: bool = False) -> Any:
     """The document in ``path`` (``None`` where it is missing or unreadable)."""
-    import yaml
-
     try:
         text = path.read_text(encoding="utf-8")
-        return yaml.safe_load(text) if yaml_file else json.loads(text)
-    except (OSError, ValueError, yaml.YAMLError):  # unreadable: not this project's
+        return load_yaml(text, str(path)) if yaml_file else load_json(text)
+    except (OSError, ValueError):  # unreadable: not this project's
         return None
 
 
@@ -282,7 +280,7 @@ def _try_create(path: Path, info: dict[str, Any]) -> bool:
 
 def _read_lock(path: Path) -> dict[str, Any] | None:
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        doc = read_json(path)
     except FileNotFoundError:
         return None
     except (OSError, ValueError):

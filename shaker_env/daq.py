@@ -56,7 +56,7 @@ from typing import Any
 
 import numpy as np
 
-from shaker_env.io import last_line_cut_off
+from shaker_env.io import InputFileError, check_input_file, last_line_cut_off
 
 #: standard gravity, m/s² (the ``g`` of accelerometer sensitivities)
 STANDARD_GRAVITY_M_S2 = 9.80665
@@ -502,9 +502,6 @@ def _read_text(path: Path, spec: DaqSpec, progress: bool = False, progress_min_r
         raw = path.read_bytes()
     except OSError as exc:
         raise DaqFileError(path, f"cannot read the file ({exc.strerror or exc})") from None
-    if b"\x00" in raw[:4096]:
-        raise DaqFileError(path, "a binary file, not delimited text: a TDMS file needs the suffix .tdms, a MATLAB "
-                           "file .mat")
     # Only the header is decoded: the rows are numbers, and numpy reads them from the bytes (a str of the
     # whole file, or a list of its lines, would take several times its size).
     pos, lineno, header = 3 if raw.startswith(b"\xef\xbb\xbf") else 0, 0, None
@@ -768,6 +765,13 @@ def read(path: str | Path, spec: DaqSpec | Mapping[str, Any] | None = None, *, p
     if path.is_dir():
         raise DaqFileError(path, "is a directory, expected a recording file")
     suffix = path.suffix.lower()
+    try:  # a FIFO, a device, a file beyond the size bound or a binary one is named before anything reads it
+        check_input_file(path, text=suffix not in TDMS_SUFFIXES + MAT_SUFFIXES)
+    except InputFileError as exc:
+        if exc.kind == "binary":
+            raise DaqFileError(path, "a binary file, not delimited text: a TDMS file needs the suffix .tdms, a "
+                               "MATLAB file .mat") from None
+        raise DaqFileError(path, exc.detail) from None
     if suffix in TDMS_SUFFIXES:
         return _read_tdms(path, spec)
     if suffix in MAT_SUFFIXES:

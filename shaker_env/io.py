@@ -1,7 +1,9 @@
 """File input and output shared by every layer.
 
 Atomic writing (``atomic_*``): a reader never sees a half-written file, an interrupted run loses
-nothing. :func:`load_yaml`: YAML the user wrote, read safely (YAML 1.2 numbers, aliases bounded).
+nothing. :func:`load_yaml`: YAML the user wrote, read safely (YAML 1.2 numbers, aliases and nesting bounded).
+:func:`load_json` / :func:`read_json`: JSON with its nesting bounded. :func:`check_input_file`: a file's type, size
+and (for text) first block checked before anything reads it.
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import json
 import math
 import os
 import re
+import stat
 import tempfile
 from collections.abc import Sequence
 from pathlib import Path
@@ -169,15 +172,139 @@ def atomic_savez(path: str | Path, **arrays: np.ndarray) -> None:
     atomic_write_bytes(path, buf.getvalue())
 
 
+#: the PNG text chunk (``Source``) every figure this project writes carries, so that its own file is told from a
+#: user's of the same name (:func:`is_own_png`)
+PNG_SOURCE = "shaker-grf"
+
+
 def atomic_write_png(path: str | Path, fig: Any, dpi: int = 110) -> Path:
     """Render the matplotlib figure ``fig`` as a PNG and write it atomically; returns ``Path(path)``.
 
     The figure stays open: a pyplot figure is closed by the caller (a bare ``Figure`` needs no closing).
     """
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=dpi)
+    fig.savefig(buf, format="png", dpi=dpi, metadata={"Source": PNG_SOURCE})
     atomic_write_bytes(path, buf.getvalue())
     return Path(path)
+
+
+def is_own_png(path: str | Path) -> bool:
+    """Whether ``path`` is a PNG :func:`atomic_write_png` wrote (its ``Source`` text chunk, read from the first
+    block: matplotlib writes the text chunks before the image data)."""
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(4096)
+    except OSError:
+        return False
+    return head.startswith(b"\x89PNG") and b"tEXtSource\x00" + PNG_SOURCE.encode() in head
+
+
+# -- checking a file before reading it ------------------------------------------------------------
+#: Largest file a reader takes (bytes): a recording or reference beyond it is refused before it is read
+#: (an hour at 10 kHz with eight channels is about 0.5 GB of text).
+MAX_INPUT_BYTES = 1 << 30
+
+#: Bytes read to tell text from binary (a NUL byte among them: binary).
+FIRST_BLOCK_BYTES = 4096
+
+
+class InputFileError(ValueError):
+    """A file no reader should open: not a regular file, too large, or binary where text is expected.
+
+    Attributes:
+        path: the file, as given.
+        detail: the message without the file.
+        kind: ``"type"``, ``"size"`` or ``"binary"``.
+    """
+
+    def __init__(self, path: str | Path, detail: str, kind: str) -> None:
+        self.path, self.detail, self.kind = str(path), detail, kind
+        super().__init__(f"{path}: {detail}")
+
+
+def check_input_file(path: str | Path, *, text: bool = False, max_bytes: int = MAX_INPUT_BYTES) -> None:
+    """Refuse, before anything reads it, a file that is not a regular file (a FIFO, a device, a socket), is larger
+    than ``max_bytes``, or (``text``) holds a NUL byte in its first :data:`FIRST_BLOCK_BYTES` bytes.
+
+    Only ``os.stat`` looks at a file that is not regular: opening a FIFO blocks until a writer comes, and a device
+    such as ``/dev/zero`` never ends.
+
+    Raises:
+        FileNotFoundError: the path does not exist (``"<path>: no such file"``).
+        InputFileError: one line naming the file and what was expected.
+    """
+    try:
+        st = os.stat(path)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{path}: no such file") from None
+    except OSError as exc:
+        raise InputFileError(path, f"cannot read the file ({exc.strerror or exc})", "type") from None
+    mode = st.st_mode
+    if not stat.S_ISREG(mode):
+        what = ("a directory" if stat.S_ISDIR(mode) else "a FIFO (named pipe)" if stat.S_ISFIFO(mode)
+                else "a character device" if stat.S_ISCHR(mode) else "a block device" if stat.S_ISBLK(mode)
+                else "a socket" if stat.S_ISSOCK(mode) else "not a regular file")
+        raise InputFileError(path, f"is {what}, not a regular file: expected a file saved on disk (copy the "
+                             "recording to a file first)", "type")
+    if st.st_size > max_bytes:
+        raise InputFileError(path, f"{st.st_size / 2**30:.3g} GiB, more than the {max_bytes / 2**30:.3g} GiB a file "
+                             "may have here (shaker_env.io.MAX_INPUT_BYTES); refused before reading it: cut it into "
+                             "shorter recordings", "size")
+    if text:
+        try:
+            with open(path, "rb") as fh:
+                head = fh.read(FIRST_BLOCK_BYTES)
+        except OSError as exc:
+            raise InputFileError(path, f"cannot read the file ({exc.strerror or exc})", "type") from None
+        if b"\x00" in head:
+            raise InputFileError(path, f"a binary file (a NUL byte in its first {FIRST_BLOCK_BYTES} bytes), not "
+                                 "text", "binary")
+
+
+# -- reading JSON ---------------------------------------------------------------------------------
+#: Deepest nesting (arrays and objects) a JSON or YAML document may have; this project's files nest a few levels,
+#: and Python's parsers recurse per level (a RecursionError near 1000).
+MAX_NESTING = 64
+
+_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.S)
+
+
+def _too_deep_at(text: str, max_depth: int) -> int | None:
+    """The index of the first character where ``text``'s brackets nest deeper than ``max_depth``, or None."""
+    # UTF-8: a multi-byte character holds no ASCII byte, so the brackets are found byte-wise
+    codes = np.frombuffer(text.encode("utf-8", "surrogatepass"), dtype=np.uint8)
+    step = ((codes == 0x5B) | (codes == 0x7B)).astype(np.int8) - ((codes == 0x5D) | (codes == 0x7D)).astype(np.int8)
+    deep = np.flatnonzero(np.cumsum(step, dtype=np.int32) > max_depth)
+    if not deep.size:
+        return None
+    return len(codes[:deep[0]].tobytes().decode("utf-8", "surrogatepass"))
+
+
+class JSONDepthError(json.JSONDecodeError):
+    """A JSON document nested deeper than :data:`MAX_NESTING` (a ``JSONDecodeError``: every reader's handler of
+    invalid JSON takes it, with its line)."""
+
+
+def load_json(text: str, max_depth: int = MAX_NESTING) -> Any:
+    """``json.loads`` with the nesting bounded: a document deeper than ``max_depth`` arrays/objects is refused
+    before it is parsed (:class:`JSONDepthError`, with the line and column where it goes too deep)."""
+    if text.count("[") + text.count("{") > max_depth:
+        # brackets inside strings do not nest: drop the strings' content (the error path finds the position again)
+        pos = _too_deep_at(_JSON_STRING.sub('""', text), max_depth)
+        if pos is not None:
+            pos = _too_deep_at(_JSON_STRING.sub(lambda m: " " * len(m.group()), text), max_depth)
+            raise JSONDepthError(f"nested deeper than {max_depth} levels (arrays and objects); refused", text,
+                                 0 if pos is None else pos)
+    return json.loads(text)
+
+
+def read_json(path: str | Path, max_depth: int = MAX_NESTING) -> Any:
+    """The JSON document in ``path`` (UTF-8), its nesting bounded (:func:`load_json`).
+
+    Raises ``OSError``, ``UnicodeDecodeError`` or ``json.JSONDecodeError`` (:class:`JSONDepthError` included), as
+    ``json.loads(Path(path).read_text())`` does.
+    """
+    return load_json(Path(path).read_text(encoding="utf-8"), max_depth)
 
 
 # -- reading YAML the user wrote ------------------------------------------------------------------
@@ -204,7 +331,23 @@ class YAMLInputError(ValueError):
 
 
 class _Loader(yaml.SafeLoader):
-    """PyYAML's safe loader with YAML 1.2's float forms (``8e-2``, ``1e12``) and no alias bombs."""
+    """PyYAML's safe loader with YAML 1.2's float forms (``8e-2``, ``1e12``), no alias bombs and its nesting
+    bounded (the composer recurses per level)."""
+
+    source = "<yaml>"
+    max_depth = MAX_NESTING
+    _depth = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        self._depth += 1
+        try:
+            if self._depth > self.max_depth:
+                mark = self.peek_event().start_mark
+                raise YAMLInputError(f"{self.source}: line {mark.line + 1}: nested deeper than {self.max_depth} "
+                                     "levels; refused (a config nests a few)")
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
 
 
 # Replace the YAML 1.1 float resolver (which needs a dot: "8e-2" stays a string) by YAML 1.2's.
@@ -227,25 +370,38 @@ def _float_12(loader: yaml.SafeLoader, node: yaml.ScalarNode) -> float:
 _Loader.add_constructor("tag:yaml.org,2002:float", _float_12)
 
 
-def _expanded_size(node: yaml.Node, source: str, limit: int) -> int:
-    """Nodes ``node`` stands for once every alias is expanded; raises past ``limit`` or on a cycle."""
+def _expanded_size(node: yaml.Node, source: str, limit: int, max_depth: int = MAX_NESTING) -> int:
+    """Nodes ``node`` stands for once every alias is expanded; raises past ``limit``, on a cycle, or where aliases
+    nest it deeper than ``max_depth`` levels."""
     sizes: dict[int, int] = {}
+    heights: dict[int, int] = {}
     active: set[int] = set()
 
-    def size(n: yaml.Node) -> int:
+    def too_deep(n: yaml.Node) -> YAMLInputError:
+        line = n.start_mark.line + 1 if n.start_mark is not None else "?"
+        return YAMLInputError(f"{source}: line {line}: the YAML aliases (*name) here nest deeper than {max_depth} "
+                              "levels; refused; write the values out instead", alias_bomb=True)
+
+    def size(n: yaml.Node, depth: int = 1) -> int:
         key = id(n)
         if key in sizes:
+            if depth - 1 + heights[key] > max_depth:
+                raise too_deep(n)
             return sizes[key]
+        if depth > max_depth:
+            raise too_deep(n)
         if key in active:
             line = n.start_mark.line + 1 if n.start_mark is not None else "?"
             raise YAMLInputError(f"{source}: line {line}: a recursive alias (a node containing itself) is refused",
                                  alias_bomb=True)
         active.add(key)
-        total = 1
+        total, below = 1, []
         if isinstance(n, yaml.SequenceNode):
-            total += sum(size(c) for c in n.value)
+            below = list(n.value)
         elif isinstance(n, yaml.MappingNode):
-            total += sum(size(k) + size(v) for k, v in n.value)
+            below = [c for pair in n.value for c in pair]
+        total += sum(size(c, depth + 1) for c in below)
+        heights[key] = 1 + max((heights[id(c)] for c in below), default=0)
         active.discard(key)
         if total > limit:
             line = n.start_mark.line + 1 if n.start_mark is not None else "?"
@@ -281,23 +437,26 @@ def _no_duplicate_keys(node: yaml.Node, source: str) -> None:
             stack += n.value
 
 
-def load_yaml(text: str, source: str = "<yaml>", max_nodes: int = YAML_MAX_NODES) -> Any:
-    """Parse YAML the user wrote: safe tags only, YAML 1.2 numbers, aliases bounded.
+def load_yaml(text: str, source: str = "<yaml>", max_nodes: int = YAML_MAX_NODES,
+              max_depth: int = MAX_NESTING) -> Any:
+    """Parse YAML the user wrote: safe tags only, YAML 1.2 numbers, aliases and nesting bounded.
 
     Numbers follow YAML 1.2 / JSON (``8e-2`` and ``1e12`` are floats, not strings); booleans and the
     rest stay as PyYAML's safe loader reads them. A document whose aliases expand beyond
-    ``max_nodes`` nodes, or refer to themselves, is refused before anything is built.
+    ``max_nodes`` nodes, or refer to themselves, or that nests deeper than ``max_depth`` levels (each
+    collection and scalar is one), is refused before anything is built.
 
     Raises:
-        YAMLInputError: not valid YAML (with the line), an alias bomb, or a key given twice in one mapping
-            (naming both lines), naming ``source``.
+        YAMLInputError: not valid YAML (with the line), an alias bomb, nesting too deep, or a key given twice in
+            one mapping (naming both lines), naming ``source``.
     """
     loader = _Loader(text)
+    loader.source, loader.max_depth = source, max_depth
     try:
         node = loader.get_single_node()
         if node is None:
             return None
-        _expanded_size(node, source, max_nodes)
+        _expanded_size(node, source, max_nodes, max_depth)
         _no_duplicate_keys(node, source)
         return loader.construct_document(node)
     except yaml.YAMLError as exc:

@@ -56,7 +56,7 @@ from scipy import signal
 
 from shaker_env.daq import MAX_FILE_FS_HZ, MIN_FILE_FS_HZ
 from shaker_env.daq import time_unit_hint as _time_unit_hint
-from shaker_env.io import last_line_cut_off
+from shaker_env.io import InputFileError, check_input_file, last_line_cut_off
 
 
 @dataclass
@@ -270,6 +270,7 @@ def load(path: str | Path, *, progress: bool = False, daq_spec: Any = None,
         ReferenceFileError: the file is unreadable, empty, of an unknown layout, malformed, or (from its ends)
             longer than ``max_duration_s``.
     """
+    _check_file(path)
     if max_duration_s is not None and math.isfinite(max_duration_s):
         span = peek_span_s(path)
         if span is not None and span > max_duration_s:
@@ -404,7 +405,22 @@ def peek_span_s(path: str | Path) -> float | None:
     return last[-1] - first[0]
 
 
+def _check_file(path: str | Path) -> None:
+    """Refuse a FIFO, a device, a file beyond :data:`shaker_env.io.MAX_INPUT_BYTES` or a binary one (from its first
+    block) before anything opens it; a missing file is named by the reader that opens it."""
+    try:
+        check_input_file(path, text=Path(path).suffix.lower() not in (".tdms", ".mat"))
+    except FileNotFoundError:
+        return
+    except InputFileError as exc:
+        if exc.kind == "binary":
+            raise ReferenceFileError(path, f"a binary file, not text: expected {_LAYOUTS} (a TDMS file needs the "
+                                     "suffix .tdms, a MATLAB file .mat)") from None
+        raise ReferenceFileError(path, exc.detail) from None
+
+
 def _read_lines(path: str | Path) -> list[str]:
+    _check_file(path)
     try:
         raw = Path(path).read_bytes()
     except OSError as exc:

@@ -49,6 +49,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
+from shaker_env.io import read_json
 from shaker_env.model import ShakerModel
 
 #: Cached optima (per process).
@@ -130,7 +131,7 @@ def shipped_optima(path: Path | None = None) -> dict[str, Any]:
     if name not in _SHIPPED or _SHIPPED[name]["stamp"] != stamp:
         table: dict[str, Any] = {"model": None, "groups": {}, "stamp": stamp}
         try:
-            doc = json.loads(file.read_text())
+            doc = read_json(file)
         except (OSError, ValueError):
             doc = None
         if isinstance(doc, dict) and doc.get("format") == OPTIMUM_FORMAT:
@@ -469,7 +470,7 @@ def write_optimum_file(env_id: str, splits: tuple[str, ...] = ("validation", "te
     groups: dict[str, dict[str, Any]] = {}
     commands: dict[str, str] = {}
     try:
-        old = json.loads(file.read_text())
+        old = read_json(file)
     except (OSError, ValueError):
         old = None
     if isinstance(old, dict) and old.get("format") == OPTIMUM_FORMAT and old.get("model") == model_id:
