@@ -525,7 +525,7 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
         raise LabError(f"{measured_path}: no such file (the DAQ recording of play {k})")
     src = str(measured_path)
     s = run.settings
-    _refuse_files_in_the_way(d)
+    _refuse_files_in_the_way(d, run.config.output.figures)
     _refuse_own_file(run, measured_path, history)
 
     # 1: read and align
@@ -687,12 +687,20 @@ def _check_unchanged(d: Path, info: dict[str, Any]) -> None:
 MEASURED_COLUMNS = (("t_s", "force_n", "displacement_m"), ("t_s", "force_n", "estimated_displacement_m"))
 
 
-def _refuse_files_in_the_way(d: Path) -> None:
+def _refuse_files_in_the_way(d: Path, figures: bool = True) -> None:
     """Refuse where a file the loop is about to write in play folder ``d`` is there and not the loop's.
 
     ``measured.csv`` left by a step cut short has the loop's columns and is written again; any other file
-    of that name (a recording saved there) would be lost.
+    of that name (a recording saved there) would be lost. The same holds for the play's run files
+    (``report.md``, ``config.yaml``, ``force.csv``, ``metrics.json``, the figures: judged by their content).
     """
+    from ilc_trainer.outputs import foreign_run_files
+
+    foreign = foreign_run_files(d, figures)
+    if foreign:
+        others = f" (and {', '.join(p.name for p in foreign[1:])})" if foreign[1:] else ""
+        raise LabError(f"{foreign[0]}{others}: not a file the loop wrote (it writes the play's run files under these "
+                       "names): move it out of the play folder; nothing was written")
     path = d / "measured.csv"
     if path.is_file() and not (d / "measured.json").is_file():
         try:

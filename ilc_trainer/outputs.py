@@ -7,6 +7,8 @@ read run directories, never a method's internals.
 
 from __future__ import annotations
 
+import os
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -15,7 +17,15 @@ import numpy as np
 import yaml
 
 from shaker_env.capacity import verdicts
-from shaker_env.io import atomic_write_csv, atomic_write_json, atomic_write_text, read_csv, read_json
+from shaker_env.io import (
+    atomic_write_csv,
+    atomic_write_json,
+    atomic_write_text,
+    is_own_png,
+    load_yaml,
+    read_csv,
+    read_json,
+)
 from shaker_env.limits import Runout
 from shaker_env.metrics import evaluate, scalar_metrics
 from shaker_env.references import Reference
@@ -115,6 +125,61 @@ def run_capacity(run_dir: str | Path) -> dict[str, Any] | None:
 def play_verdict(metrics: dict[str, Any], run_dir: str | Path) -> dict[str, Any]:
     """The two verdicts of a lab play (for its ``measured.json``): its measured metrics' bands and the run's capacity."""
     return verdicts(metrics, run_capacity(run_dir))
+
+
+#: the CSV headers :func:`write_run` writes, by file name
+_CSV_HEADERS = {"drive.csv": "t_s,voltage_v", "force.csv": "t_s,reference_n,simulated_n,displacement_m"}
+#: a run file beyond this size is not one this project wrote (and is not read whole to find out)
+_MAX_OWN_DOC_BYTES = 64 << 20
+
+
+def run_file_names(figures: bool = True) -> tuple[str, ...]:
+    """The names :func:`write_run` may write into a run directory (the figures and ``report.md`` with ``figures``)."""
+    from ilc_trainer.report import FIGURES
+
+    return ("config.yaml", "metrics.json", "drive.csv", "force.csv") + (
+        (*FIGURES, "report.md") if figures else ())
+
+
+def is_own_run_file(path: str | Path) -> bool:
+    """Whether ``path``, named as one of :func:`write_run`'s files, is this project's by its content.
+
+    A regular file (not a link, FIFO or device) whose content is what the writer puts under that name: the config
+    schema's ``reference`` and ``shaker``, a metrics document (``method``, ``rmse_n``), the CSV header, the report's
+    heading, a PNG with :data:`shaker_env.io.PNG_SOURCE`. Anything else is a user's file of that name.
+    """
+    path = Path(path)
+    try:
+        st = path.lstat()
+    except OSError:
+        return False
+    if not stat.S_ISREG(st.st_mode) or st.st_size > _MAX_OWN_DOC_BYTES:
+        return False
+    name = path.name
+    if name.endswith(".png"):
+        return is_own_png(path)
+    try:
+        if name in _CSV_HEADERS or name == "report.md":
+            with open(path, "rb") as fh:
+                first = fh.readline(4096).decode("utf-8").rstrip("\r\n")
+            return first == _CSV_HEADERS[name] if name in _CSV_HEADERS else first.startswith("# Run `")
+        if name == "metrics.json":
+            doc = read_json(path)
+            return isinstance(doc, dict) and "method" in doc and "rmse_n" in doc
+        if name == "config.yaml":
+            doc = load_yaml(path.read_text(encoding="utf-8"), str(path))
+            return isinstance(doc, dict) and "reference" in doc and "shaker" in doc
+    except (OSError, ValueError):  # unreadable, not UTF-8, not JSON/YAML: not this project's
+        return False
+    return False
+
+
+def foreign_run_files(run_dir: str | Path, figures: bool = True) -> list[Path]:
+    """The files :func:`write_run` would replace in ``run_dir`` that this project did not write
+    (:func:`is_own_run_file`): a caller that writes into a folder it does not own refuses on them before writing."""
+    run_dir = Path(run_dir)
+    return [run_dir / name for name in run_file_names(figures)
+            if os.path.lexists(run_dir / name) and not is_own_run_file(run_dir / name)]
 
 
 def write_run(result: RunResult, config: Any, run_dir: str | Path, figures: bool = True) -> dict[str, Any]:
