@@ -171,6 +171,15 @@ def resample(drive_v: np.ndarray, fs_hz: float, rate_hz: float) -> tuple[np.ndar
     return out, info
 
 
+def _refuse_lab_folder(run_dir: Path, out: Path) -> None:
+    """Refuse an ``--out`` inside the run's ``lab/`` folder: the loop owns it (a file there is taken for a play's,
+    or is in the way when the loop writes the play, and its sidecar goes stale)."""
+    lab_dir = (run_dir / "lab").resolve()
+    if out.resolve().is_relative_to(lab_dir):
+        raise ExportError(f"--out {out}: inside the run's lab folder ({run_dir / 'lab'}), which the lab loop writes "
+                          "(a file there is taken for, or replaced by, a play's): export outside it")
+
+
 def _check_outputs(out: Path, sidecar: Path, overwrite: bool) -> None:
     """Refuse before writing anything: a file in the way without ``--overwrite``, or one export did not write."""
     for path in (out, sidecar):
@@ -264,6 +273,7 @@ def export(run_dir: str | Path, out: str | Path, *, play: int | None = None, fmt
                                     and 0 < rate_hz <= MAX_RATE_HZ):
         raise ExportError(f"--rate: expected a rate in (0, {MAX_RATE_HZ:g}] Hz, got {rate_hz!r}")
     sidecar = Path(str(out) + ".json")
+    _refuse_lab_folder(run_dir, out)
     _check_outputs(out, sidecar, overwrite)
     cfg_path = run_dir / "config.yaml"
     if not cfg_path.is_file():

@@ -72,6 +72,19 @@ def best_shift(signal: np.ndarray, template: np.ndarray, max_shift: int) -> tupl
     return i, float(score[i])
 
 
+def _refuse_beyond_pretrigger(signal: np.ndarray, drive_v: np.ndarray, max_shift: int, fs_hz: float,
+                              max_pretrigger_s: float) -> None:
+    """Where the loopback matches no drive within the pre-trigger bound, name a match further into the recording:
+    the drive is there, but started later than ``lab.max_pretrigger_s`` allows (error path only: the whole file)."""
+    shift, corr = best_shift(signal, drive_v, signal.size)
+    if corr >= MIN_LOOPBACK_CORRELATION and shift >= max_shift:
+        start = shift / fs_hz
+        raise AlignmentError(f"the voltage_v column matches the drive (correlation {corr:.2f}) only from {start:.3g} s "
+                             f"into the recording, beyond lab.max_pretrigger_s = {max_pretrigger_s:g} s: raise it "
+                             f"(--set lab.max_pretrigger_s={int(np.ceil(start)) + 1}) or start the recording closer "
+                             "to the drive")
+
+
 def drive_start_s(mode: str, t_s: np.ndarray, fs_hz: float, *, drive_v: np.ndarray | None = None,
                   loopback_v: np.ndarray | None = None, predicted_n: np.ndarray | None = None,
                   force_n: np.ndarray | None = None, max_pretrigger_s: float = 2.0,
@@ -111,6 +124,7 @@ def drive_start_s(mode: str, t_s: np.ndarray, fs_hz: float, *, drive_v: np.ndarr
         signal = on_grid(t_s, loopback_v, t0, fs_hz, n_grid)
         shift, corr = best_shift(signal, np.asarray(drive_v, dtype=float), max_shift)
         if not corr >= MIN_LOOPBACK_CORRELATION:
+            _refuse_beyond_pretrigger(signal, np.asarray(drive_v, dtype=float), max_shift, fs_hz, max_pretrigger_s)
             raise AlignmentError(f"the voltage_v column matches the drive with a correlation of {corr:.2f} at best "
                                  f"(below {MIN_LOOPBACK_CORRELATION:g}) within {max_pretrigger_s:g} s of the start: "
                                  "not this play's drive? (or set lab.align: prediction)")

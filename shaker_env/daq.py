@@ -431,6 +431,7 @@ def rate_from_stamps(path: str | Path, t_s: np.ndarray, line_of: Callable[[int],
     period = 1.0 / fs
     big = np.flatnonzero(steps > 1.5 * period)
     if big.size:
+        _refuse_rounded_stamps(path, t_s, steps, period, fs, column)
         i = int(big[0]) + 1
         raise DaqFileError(path, f"{column} is not uniformly sampled: a step of {steps[i - 1]:.6g} s at line "
                            f"{line_of(i)} where {n} rows over {span:.6g} s give {period:.6g} s ({fs:.6g} Hz): rows "
@@ -438,11 +439,35 @@ def rate_from_stamps(path: str | Path, t_s: np.ndarray, line_of: Callable[[int],
     dev = np.abs(t_s - (t_s[0] + np.arange(n) * period))
     worst = int(np.argmax(dev))
     if dev[worst] > 0.5 * period:
+        _refuse_rounded_stamps(path, t_s, steps, period, fs, column)
         raise DaqFileError(path, f"{column} is not uniformly sampled: the stamp at line {line_of(worst)} is "
                            f"{dev[worst]:.3g} s off the regular grid of {fs:.6g} Hz (more than half a period): jitter "
                            "or a change of rate; expected evenly sampled rows")
     whole = round(fs)
     return float(whole) if whole > 0 and abs(fs - whole) <= RATE_ROUNDING * fs else float(fs)
+
+
+def _refuse_rounded_stamps(path: str | Path, t_s: np.ndarray, steps: np.ndarray, period: float, fs: float,
+                           column: str) -> None:
+    """Raise where irregular steps are the stamps' rounding: every stamp a multiple of ``10**-d`` s and every step
+    one of the two multiples about the period (``2048 Hz`` written to 3 decimals steps 0 and 1 ms); error path only."""
+    for decimals in range(0, 7):
+        q = 10.0**-decimals
+        if q < period:  # finer than the period: the steps would be regular
+            break
+        units = t_s / q
+        if np.all(np.abs(units - np.round(units)) <= 1e-6 * np.maximum(1.0, np.abs(units))):
+            found = sorted({round(float(v), decimals) for v in np.unique(np.round(steps, decimals))})
+            need = int(np.ceil(-np.log10(period))) + 2  # the stamps then place each row to 1 % of a period
+            what = (f"{column} rounded to {decimals} decimals: steps of {' and '.join(f'{v:g}' for v in found[:2])}"
+                    f"{' ...' if len(found) > 2 else ''} s, where {t_s.size} rows over {t_s[-1] - t_s[0]:.6g} s give "
+                    f"{period:.6g} s")
+            beyond = np.flatnonzero(np.abs(steps - period) >= q * (1 + 1e-6))
+            if beyond.size:  # a step rounding does not explain: rows missing after all
+                raise DaqFileError(path, f"{what}, and a step of {steps[beyond[0]]:g} s: rows missing? export the time "
+                                   f"with more digits (at least {need} decimals) and a gap-free record")
+            raise DaqFileError(path, f"{what}; the rate reads as {fs:.6g} Hz but the stamps cannot confirm it: export "
+                               f"the time with more digits (at least {need} decimals)")
 
 
 # -- delimited text ------------------------------------------------------------------------------
