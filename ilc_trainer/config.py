@@ -719,13 +719,14 @@ def apply_override(data: dict[str, Any], assignment: str, source: str = "--set")
     if "=" not in assignment:
         raise ConfigError(f"{source} {assignment!r}: expected key=value, e.g. ilc.hidden=64")
     key, raw = assignment.split("=", 1)
+    shown = assignment if len(assignment) <= 80 else f"{assignment[:60]}...({len(assignment)} characters)"
     try:
-        value = load_yaml(raw, f"{source} {assignment!r}")
+        value = load_yaml(raw, f"{source} {shown!r}")
     except YAMLInputError as exc:
         if exc.alias_bomb:
             raise ConfigError(str(exc)) from None
         value = raw  # not YAML: the text as given
-    set_dotted(data, key, value, f"{source} {assignment!r}")
+    set_dotted(data, key, value, f"{source} {shown!r}")
 
 
 def set_dotted(data: dict[str, Any], key: str, value: Any, source: str = "override") -> None:

@@ -322,7 +322,8 @@ class YAMLInputError(ValueError):
     """A YAML file or value that cannot be read safely; the message names the source and the line.
 
     Attributes:
-        alias_bomb: the text is valid YAML but its aliases expand too far or refer to themselves.
+        alias_bomb: the text is valid YAML but refused: its aliases expand too far or refer to themselves, or it
+            nests deeper than :data:`MAX_NESTING` (``--set`` then refuses it rather than taking it as a string).
     """
 
     def __init__(self, message: str, alias_bomb: bool = False) -> None:
@@ -344,7 +345,7 @@ class _Loader(yaml.SafeLoader):
             if self._depth > self.max_depth:
                 mark = self.peek_event().start_mark
                 raise YAMLInputError(f"{self.source}: line {mark.line + 1}: nested deeper than {self.max_depth} "
-                                     "levels; refused (a config nests a few)")
+                                     "levels; refused (a config nests a few)", alias_bomb=True)
             return super().compose_node(parent, index)
         finally:
             self._depth -= 1
