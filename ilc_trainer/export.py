@@ -39,7 +39,7 @@ import numpy as np
 
 from ilc_trainer.cli_common import run_cli
 from ilc_trainer.config import ConfigError, load_config
-from shaker_env.io import atomic_write_bytes, atomic_write_json, read_csv
+from shaker_env.io import atomic_write_bytes, atomic_write_json, read_csv, read_json
 from shaker_env.limits import simulate_with_runout, voltage_limit_v
 
 FORMATS = ("csv", "npy", "wav")
@@ -171,6 +171,15 @@ def resample(drive_v: np.ndarray, fs_hz: float, rate_hz: float) -> tuple[np.ndar
     return out, info
 
 
+def _refuse_lab_folder(run_dir: Path, out: Path) -> None:
+    """Refuse an ``--out`` inside the run's ``lab/`` folder: the loop owns it (a file there is taken for a play's,
+    or is in the way when the loop writes the play, and its sidecar goes stale)."""
+    lab_dir = (run_dir / "lab").resolve()
+    if out.resolve().is_relative_to(lab_dir):
+        raise ExportError(f"--out {out}: inside the run's lab folder ({run_dir / 'lab'}), which the lab loop writes "
+                          "(a file there is taken for, or replaced by, a play's): export outside it")
+
+
 def _check_outputs(out: Path, sidecar: Path, overwrite: bool) -> None:
     """Refuse before writing anything: a file in the way without ``--overwrite``, or one export did not write."""
     for path in (out, sidecar):
@@ -182,7 +191,7 @@ def _check_outputs(out: Path, sidecar: Path, overwrite: bool) -> None:
     if not existing:
         return
     try:
-        doc = json.loads(sidecar.read_text()) if sidecar.exists() else None
+        doc = read_json(sidecar) if sidecar.exists() else None
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         doc = None
     ours = isinstance(doc, dict) and doc.get("file") == out.name and isinstance(doc.get("sha256"), str)
@@ -215,7 +224,7 @@ def _play_model(play_dir: Path, config: Any, play: int) -> tuple[Any, str]:
 
     def read(path: Path) -> Any:
         try:
-            return json.loads(path.read_text())
+            return read_json(path)
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise ExportError(f"{path}: cannot be read ({exc})") from None
 
@@ -264,6 +273,7 @@ def export(run_dir: str | Path, out: str | Path, *, play: int | None = None, fmt
                                     and 0 < rate_hz <= MAX_RATE_HZ):
         raise ExportError(f"--rate: expected a rate in (0, {MAX_RATE_HZ:g}] Hz, got {rate_hz!r}")
     sidecar = Path(str(out) + ".json")
+    _refuse_lab_folder(run_dir, out)
     _check_outputs(out, sidecar, overwrite)
     cfg_path = run_dir / "config.yaml"
     if not cfg_path.is_file():
@@ -335,7 +345,7 @@ def export(run_dir: str | Path, out: str | Path, *, play: int | None = None, fmt
         delta = np.concatenate([faded - drive, np.zeros(max(0, pred_x.size - drive.size))])[:pred_x.size]
         sim = model.simulate(delta)
         predicted_force = (pred_f + sim.force_n)[:drive.size]
-        level = float(json.loads((source.parent / "play.json").read_text()).get("level", 1.0)) \
+        level = float(read_json(source.parent / "play.json").get("level", 1.0)) \
             if (source.parent / "play.json").is_file() else 1.0
         target = level * np.asarray(read_csv(run_dir / "force.csv")["reference_n"], dtype=float)[:drive.size]
     if target.size != predicted_force.size:

@@ -43,7 +43,6 @@ no-op, so a crash between two steps loses nothing.
 from __future__ import annotations
 
 import hashlib
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -73,11 +72,14 @@ from ilc_trainer.lab_run import (  # noqa: F401 (the loop's public names)
 )
 from shaker_env.identify import IdentificationError, fit_time_domain
 from shaker_env.io import (
+    InputFileError,
     atomic_savez,
     atomic_write_bytes,
     atomic_write_csv,
     atomic_write_json,
+    check_input_file,
     read_csv,
+    read_json,
     seal,
 )
 from shaker_env.metrics import best_offset_n, evaluate, scalar_metrics
@@ -607,6 +609,12 @@ def next_play(run_dir: str | Path, measured: str | Path, overrides: list[str] | 
     """``lab next``: take the response to the last play and write the next one (see the module docstring)."""
     run = open_run(run_dir, overrides, "lab next")
     measured = Path(measured)
+    try:  # before its bytes are hashed: a FIFO never ends, a file beyond the size bound would be read whole
+        check_input_file(measured)
+    except FileNotFoundError:
+        pass  # named by the step, with the play it was meant for
+    except InputFileError as exc:
+        raise LabError(f"{exc} (the DAQ recording of the last play)") from None
     with lab_lock(run, "lab next"):
         history = plays(run)
         if not history:
@@ -643,7 +651,7 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
         raise LabError(f"{measured_path}: no such file (the DAQ recording of play {k})")
     src = str(measured_path)
     s = run.settings
-    _refuse_files_in_the_way(d)
+    _refuse_files_in_the_way(d, run.config.output.figures)
     _refuse_own_file(run, measured_path, history)
 
     # 1: read and align
@@ -842,12 +850,20 @@ def _check_unchanged(d: Path, info: dict[str, Any]) -> None:
 MEASURED_COLUMNS = (("t_s", "force_n", "displacement_m"), ("t_s", "force_n", "estimated_displacement_m"))
 
 
-def _refuse_files_in_the_way(d: Path) -> None:
+def _refuse_files_in_the_way(d: Path, figures: bool = True) -> None:
     """Refuse where a file the loop is about to write in play folder ``d`` is there and not the loop's.
 
     ``measured.csv`` left by a step cut short has the loop's columns and is written again; any other file
-    of that name (a recording saved there) would be lost.
+    of that name (a recording saved there) would be lost. The same holds for the play's run files
+    (``report.md``, ``config.yaml``, ``force.csv``, ``metrics.json``, the figures: judged by their content).
     """
+    from ilc_trainer.outputs import foreign_run_files
+
+    foreign = foreign_run_files(d, figures)
+    if foreign:
+        others = f" (and {', '.join(p.name for p in foreign[1:])})" if foreign[1:] else ""
+        raise LabError(f"{foreign[0]}{others}: not a file the loop wrote (it writes the play's run files under these "
+                       "names): move it out of the play folder; nothing was written")
     path = d / "measured.csv"
     if path.is_file() and not (d / "measured.json").is_file():
         try:
@@ -1026,8 +1042,8 @@ def model_optimum_rmse_n(run: LabRun, model: ShakerModel) -> float:
 
     path = run.lab_dir / OPTIMUM_NAME
     try:
-        cached = json.loads(path.read_text()) if path.is_file() else None
-    except (OSError, json.JSONDecodeError):
+        cached = read_json(path) if path.is_file() else None
+    except (OSError, ValueError):
         cached = None
     p = model.params
     if isinstance(cached, dict) and isinstance(cached.get("params"), dict):
