@@ -334,7 +334,8 @@ class DaqConfig(_Section):
     ``columns`` maps a canonical name (``t_s``, ``voltage_v``, ``acceleration_m_s2``, ``force_n``,
     ``displacement_m``) to the file's column, ``units`` gives the unit a column is in (overriding the
     header's), ``sensitivity`` a raw-volt channel's sensitivity (``"100 mV/g"``). Used for reference
-    files, ``lab next`` and ``identify --config``.
+    files, ``lab next`` and ``identify --config``. ``highpass_hz`` and ``loopback_ratio`` describe the
+    set-up for the lab loop (:mod:`ilc_trainer.lab_coupling`, :func:`ilc_trainer.lab_checks.check_loopback_gain`).
     """
 
     columns: dict[str, str] = Field(default_factory=dict, description="canonical name -> the file's column")
@@ -342,12 +343,19 @@ class DaqConfig(_Section):
     sensitivity: dict[str, str] = Field(default_factory=dict, description="canonical name -> e.g. '100 mV/g'")
     delimiter: Literal[",", ";", "\t"] | None = Field(None, description="default: detected")
     decimal: Literal[".", ","] | None = Field(None, description="default: detected")
+    highpass_hz: dict[str, float] = Field(default_factory=dict, description="canonical name -> the first-order "
+                                          "high-pass corner of an AC-coupled channel, Hz (an IEPE accelerometer: "
+                                          "{acceleration_m_s2: 1.0}); frozen at lab init; default: DC-coupled")
+    loopback_ratio: float = Field(1.0, gt=0, allow_inf_nan=False, description="what the loopback (voltage_v) "
+                                  "reads over the drive played: 1 for the drive itself, e.g. 0.1 for an "
+                                  "amplifier's monitor output")
 
     @model_validator(mode="after")
     def _checked(self) -> DaqConfig:
-        from shaker_env.daq import DaqSpec, check_spec
+        from shaker_env.daq import DaqSpec, check_highpass, check_spec
 
         check_spec(DaqSpec(self.columns, self.units, self.sensitivity, self.delimiter, self.decimal))
+        check_highpass(self.highpass_hz)
         return self
 
 
@@ -412,6 +420,10 @@ class LabConfig(_Section):
                                     "1 / (1 - this) times larger")
     max_refit_latency_s: float = Field(0.01, ge=0, le=0.05, allow_inf_nan=False,
                                        description="the refit may move the latency at most this far, s")
+    loopback_tolerance: float = Field(0.02, gt=0, lt=0.5, allow_inf_nan=False,
+                                      description="the loopback's gain against the drive played may differ from "
+                                                  "daq.loopback_ratio by at most this share (else the DAQ's input "
+                                                  "range or gain is wrong and the file is refused)")
     abort_force_factor: float = Field(2.0, gt=1, allow_inf_nan=False,
                                       description="the loop stops when a play's measured force peaks beyond this "
                                                   "many times the reference's peak at the play's level")

@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 
 from ilc_trainer import lab_checks as checks
+from ilc_trainer import lab_coupling
 from ilc_trainer.lab_checks import LabError, ls_gain, rms_ratio
 from ilc_trainer.lab_network import NETWORK_DRIVE_NAME, NETWORK_PLAYS, learn_plant
 from ilc_trainer.lab_report import status, status_rows, stop_advice, table, write_status  # noqa: F401 (the verbs)
@@ -110,6 +111,9 @@ class MeasuredPlay:
         channels: the file's own samples (before resampling), SI, by canonical name (``force_n`` is the
             force used, from ``acceleration_m_s2`` where the file has no force).
         notes: how the file was read where that needs saying (one line each).
+        loopback_v: the file's loopback (``voltage_v``) where the alignment put the drive, one value per
+            drive sample (the DAQ's row at the drive sample's write time), V (``None``: no loopback).
+        force_column: the file's channel the force comes from (``force_n`` or ``acceleration_m_s2``).
     """
 
     force_n: np.ndarray
@@ -123,6 +127,8 @@ class MeasuredPlay:
     channels: dict[str, np.ndarray]
     notes: list[str]
     reading: dict[str, Any] = field(default_factory=dict)
+    loopback_v: np.ndarray | None = None
+    force_column: str = "acceleration_m_s2"
 
 
 def read_measured(path: Path, fs_hz: float, n_drive: int, n_total: int, moving_mass_kg: float, *,
@@ -203,8 +209,9 @@ def read_measured(path: Path, fs_hz: float, n_drive: int, n_total: int, moving_m
                           f"({1e3 * where['pretrigger_s']:.1f} ms after the recording's start"
                           + (f", correlation {where['correlation']:.3f}" if where["correlation"] is not None else "")
                           + ")")
+    loop_grid = None if loop is None else np.interp(start + np.arange(n_drive) / fs_hz, t, loop)
     return MeasuredPlay(f_grid, x_grid, covered, file_fs, bool(resampled), hashlib.sha256(raw).hexdigest(), raw,
-                        t, channels, notes, reading)
+                        t, channels, notes, reading, loop_grid, force_col)
 
 
 
@@ -461,7 +468,7 @@ def _freeze(run: LabRun) -> None:
     """Write ``lab/limits.json`` from the run as it is now and use it from here on."""
     run.lab_dir.mkdir(parents=True, exist_ok=True)
     run.limits = checks.limits_document(run.model.params, run.reference_sha256(), run.v_max_v,
-                                        run.stroke_limit_m(), run.settings)
+                                        run.stroke_limit_m(), run.settings, run.config.daq.highpass_hz)
     checks.write_limits(run.lab_dir, run.limits)
 
 
@@ -525,6 +532,7 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
                          predicted_n=pred["force_n"], daq_spec=run.config.daq.model_dump(),
                          align=run.settings.align, max_pretrigger_s=run.settings.max_pretrigger_s,
                          max_lag_s=run.settings.max_lag_s)
+    meas = lab_coupling.coupled(run, meas, drive, d)  # daq.highpass_hz: the force taken is F_est from here on
     horizon = meas.covered
     pred_f = pred["force_n"][:horizon]
     # 2: check (ilc_trainer.lab_checks: each refusal one line, nothing written)
@@ -731,6 +739,17 @@ def _check(run: LabRun, k: int, src: str, meas: MeasuredPlay, pred: dict[str, np
             disp_meas = None
         else:
             checks.check_channel(src, "displacement_m", meas.channels["displacement_m"], meas.file_fs_hz)
+    if meas.loopback_v is not None:  # which drive was played first, then how the DAQ read it
+        ratio = run.config.daq.loopback_ratio
+        checks.check_right_play(src, k, meas.force_n[:n], pred_f[:n], earlier, loopback_v=meas.loopback_v,
+                                drive_v=drive, loopback_ratio=ratio,
+                                earlier_drives={j: read_drive(run.play_dir(j) / "drive.csv") for j in earlier})
+        checks.check_loopback_gain(src, meas.loopback_v, drive, ratio, run.loopback_tolerance,
+                                   meas.reading.get("align", {}).get("method", "loopback"))
+    if lab_coupling.corner_of(run.highpass_hz, meas.force_column) is None:
+        checks.check_ac_coupling(src, checks.highpass_fit(meas.force_n, pred_f, run.fs_hz, checks.AC_BAND_SHARE *
+                                                          run.model.params.omega_a_rad_s / (2 * np.pi)),
+                                 meas.force_column)
     # Sign and lag are judged within the lag bound: a periodic force matches itself inverted half a period
     # away, so the best match over a wide window would call a slower shaker's response an inverted sensor.
     # The wide window (a second either way) only names a clock offset, where it matches clearly better.
@@ -767,7 +786,8 @@ def _check(run: LabRun, k: int, src: str, meas: MeasuredPlay, pred: dict[str, np
         x_pred = pred["displacement_m"][:n]
         checks.check_units(src, float(np.sign(ls_gain(disp_meas[:n], x_pred))) * rms_ratio(disp_meas[:n], x_pred),
                            "displacement")
-    checks.check_right_play(src, k, meas.force_n[:n], pred_f[:n], earlier)
+    if meas.loopback_v is None:  # with one, the loopback named the play above
+        checks.check_right_play(src, k, meas.force_n[:n], pred_f[:n], earlier)
     checks.check_amplitude(src, gain, checks.amplitude_bounds(run.model, run.corners(), _padded(drive, meas.covered), n))
     return {"displacement_m": disp_meas, "lag": lag, "lag_correlation": lag_corr, "correlation": corr,
             "gain": gain, "warnings": warnings}

@@ -14,8 +14,17 @@ check                        refuses
 :func:`check_rate`           a file sampled too slowly for the reference's band
 :func:`check_channel`        a dead channel (flat, constant, all zeros, a few levels, too coarse); clipping at
                              either side
+:func:`check_right_play`     with a loopback: a loopback that is an earlier play's drive (named), judged before
+                             its gain
+:func:`check_loopback_gain`  a loopback whose gain against the drive played is not 1 (or ``daq.loopback_ratio``)
+                             within ``lab.loopback_tolerance``: the DAQ's input range or gain is wrong
+:func:`check_ac_coupling`    a force whose low-frequency content falls short of the prediction the way a
+                             first-order high-pass would (:func:`highpass_fit`) while no ``daq.highpass_hz`` is
+                             declared (with one, the loop scores the complementary estimate of
+                             :mod:`ilc_trainer.lab_coupling`)
 :func:`check_units`          a channel whose gain against the prediction is a units factor (g, k, m) or inverted
-:func:`check_right_play`     the recording of an earlier play (judged by gain and shape against its measurement)
+:func:`check_right_play`     without a loopback: the recording of an earlier play (judged by gain and shape against
+                             its measurement)
 :func:`check_amplitude`      a force RMS no shaker in the plausibility region gives (3 x either way, or the
                              corners' own for the drive)
 :func:`check_refit`          a refit outside the plausibility region (``lab.max_refit_pct``,
@@ -50,7 +59,9 @@ from shaker_env.params import ShakerParams
 SET_SECTIONS: tuple[str, ...] = ("lab", "output", "daq")
 #: ``lab.*`` keys frozen at ``lab init`` (``lab/limits.json``); ``lab next --set`` refuses them
 FROZEN_LAB_KEYS: tuple[str, ...] = ("v_max", "stroke_margin_m", "max_refit_pct", "max_refit_latency_s",
-                                     "sensor_tolerance")
+                                     "sensor_tolerance", "loopback_tolerance")
+#: ``daq.*`` keys frozen at ``lab init`` (a recording's coupling is a property of the set-up)
+FROZEN_DAQ_KEYS: tuple[str, ...] = ("highpass_hz",)
 LIMITS_NAME = "limits.json"
 #: a channel with at most this many distinct values is dead or quantised beyond use
 MIN_LEVELS = 8
@@ -88,6 +99,8 @@ def check_overrides(overrides: list[str] | tuple[str, ...], verb: str) -> None:
             refused.append(key)
         elif verb == "lab next" and section == "lab" and key.split(".", 1)[-1] in FROZEN_LAB_KEYS:
             frozen.append(key)
+        elif verb == "lab next" and section == "daq" and key.split(".")[1:2] and key.split(".")[1] in FROZEN_DAQ_KEYS:
+            frozen.append(key)
     if refused:
         raise LabError(f"{verb} --set: {', '.join(refused)} cannot be changed in the lab (only "
                        f"{', '.join(s + '.*' for s in SET_SECTIONS)}): the shaker, the reference, the robust region "
@@ -99,14 +112,16 @@ def check_overrides(overrides: list[str] | tuple[str, ...], verb: str) -> None:
 
 # -- frozen limits -----------------------------------------------------------------------------
 def limits_document(params: ShakerParams, reference_sha256: str, v_max_v: float, stroke_limit_m: float,
-                    settings: Any) -> dict[str, Any]:
-    """What ``lab init`` freezes: the shaker, the reference's hash, the voltage and stroke bounds, the region."""
+                    settings: Any, highpass_hz: dict[str, float] | None = None) -> dict[str, Any]:
+    """What ``lab init`` freezes: the shaker, the reference's hash, the voltage and stroke bounds, the region,
+    the sensor and loopback tolerances and the channels' coupling (``daq.highpass_hz``)."""
     return {"reference_sha256": reference_sha256, "shaker": params.to_dict(), "v_max_v": float(v_max_v),
             "amplifier_max_v": params.amplifier_max_v, "stroke_m": params.stroke_m,
             "stroke_margin_m": float(settings.stroke_margin_m), "stroke_limit_m": float(stroke_limit_m),
             "max_refit_pct": float(settings.max_refit_pct),
             "max_refit_latency_s": float(settings.max_refit_latency_s),
-            "sensor_tolerance": float(settings.sensor_tolerance)}
+            "sensor_tolerance": float(settings.sensor_tolerance),
+            "loopback_tolerance": float(settings.loopback_tolerance), "highpass_hz": dict(highpass_hz or {})}
 
 
 def write_limits(lab_dir: Path, doc: dict[str, Any]) -> None:
@@ -139,6 +154,11 @@ def read_limits(lab_dir: Path) -> dict[str, Any] | None:
         bad.append("max_refit_latency_s")
     if not isinstance(doc.get("reference_sha256"), str):
         bad.append("reference_sha256")
+    if "loopback_tolerance" in doc and not (is_real(doc["loopback_tolerance"]) and doc["loopback_tolerance"] > 0):
+        bad.append("loopback_tolerance")  # absent: a folder frozen before it, which takes the default
+    hp = doc.get("highpass_hz", {})
+    if not (isinstance(hp, dict) and all(is_real(v) and v > 0 for v in hp.values())):
+        bad.append("highpass_hz")
     shaker = doc.get("shaker")
     if not (isinstance(shaker, dict) and shaker and all(is_real(v) for v in shaker.values())):
         bad.append("shaker")
@@ -274,25 +294,125 @@ def check_amplitude(source: str, ratio: float, bounds: tuple[float, float] = (1 
                        "check the sensor's sensitivity and units")
 
 
+def _closer_earlier(file_n: np.ndarray, this_n: np.ndarray, earlier: dict[int, np.ndarray]) -> tuple[int, float, float] | None:
+    """The earlier signal ``file_n`` is clearly closer to than to ``this_n`` (RMS distance), where the two can be
+    told apart (they differ by more than the file differs from the earlier one): ``(play, e_earlier, e_this)``."""
+    n = min(file_n.size, this_n.size)
+    e_k = float(np.sqrt(np.mean((file_n[:n] - this_n[:n]) ** 2)))
+    best = None
+    for j, sig_j in earlier.items():
+        m = min(n, sig_j.size)
+        e_j = float(np.sqrt(np.mean((file_n[:m] - sig_j[:m]) ** 2)))
+        apart = float(np.sqrt(np.mean((this_n[:m] - sig_j[:m]) ** 2)))
+        if e_j < 0.8 * e_k and apart > e_j and (best is None or e_j < best[1]):
+            best = (j, e_j, e_k)
+    return best
+
+
 def check_right_play(source: str, k: int, measured_n: np.ndarray, predicted_n: np.ndarray,
-                     earlier: dict[int, np.ndarray]) -> None:
+                     earlier: dict[int, np.ndarray], *, loopback_v: np.ndarray | None = None,
+                     drive_v: np.ndarray | None = None, earlier_drives: dict[int, np.ndarray] | None = None,
+                     loopback_ratio: float = 1.0) -> None:
     """Refuse the recording of an earlier play handed in as play ``k``'s.
 
-    The file is the earlier play's when it is clearly closer to that play's measurement than to this
-    play's prediction (RMS distance: gain and shape), and the two can be told apart: they differ by more
-    than the file differs from the earlier measurement. A converged loop, whose consecutive plays are
-    nearly the same, cannot be told apart and passes.
+    With a loopback (``loopback_v``, over ``loopback_ratio``) the file says which drive was played: it is an
+    earlier play's where it is clearly closer to that play's drive (``earlier_drives``) than to this one's
+    (``drive_v``); otherwise it is this play's recording, whatever its force looks like (a force like an
+    earlier play's then is the shaker's doing, not the file's). Without one, the file is the earlier play's
+    when it is clearly closer to that play's measurement than to this play's prediction (RMS distance: gain
+    and shape), and the two can be told apart: they differ by more than the file differs from the earlier
+    measurement. A converged loop, whose consecutive plays are nearly the same, cannot be told apart and passes.
+    """
+    if loopback_v is not None and drive_v is not None:
+        found = _closer_earlier(np.asarray(loopback_v) / loopback_ratio, np.asarray(drive_v), earlier_drives or {})
+        if found:
+            j, e_j, e_k = found
+            raise LabError(f"{source}: the loopback is play {j}'s drive, not play {k}'s (it differs from play {j}'s "
+                           f"drive by {e_j:.3g} V RMS and from play {k}'s by {e_k:.3g} V): play play{k:02d}/drive.csv "
+                           "and hand in its recording")
+        return
+    found = _closer_earlier(measured_n, predicted_n, earlier)
+    if found:
+        j, e_j, e_k = found
+        raise LabError(f"{source}: this looks like the recording of play {j}, not play {k}: it differs from "
+                       f"play {j}'s measurement by {e_j:.3g} N RMS and from play {k}'s prediction by {e_k:.3g} N; "
+                       f"play play{k:02d}/drive.csv and hand in its recording")
+
+
+def check_loopback_gain(source: str, loopback_v: np.ndarray, drive_v: np.ndarray, ratio: float, tolerance: float,
+                        align: str = "loopback") -> float:
+    """Refuse a loopback whose least-squares gain against the drive played (over the drive's samples, as
+    aligned) is not ``ratio`` (``daq.loopback_ratio``) within ``tolerance`` (``lab.loopback_tolerance``): the
+    loopback goes through the DAQ like the sensors, so a wrong input range or gain shows on it. Returns the gain."""
+    from ilc_trainer.lab_align import MIN_LOOPBACK_CORRELATION
+
+    loop, drive = np.asarray(loopback_v, dtype=float), np.asarray(drive_v, dtype=float)
+    corr = float(np.corrcoef(loop, drive)[0, 1]) if np.std(loop) > 0 and np.std(drive) > 0 else 0.0
+    if not corr >= MIN_LOOPBACK_CORRELATION:  # placed by the file's clock or the force, not by the loopback
+        raise LabError(f"{source}: the loopback (voltage_v) matches the drive with a correlation of {corr:.2f} where "
+                       f"lab.align {align} placed the drive: not this play's drive, or the file's clock is off; set "
+                       "lab.align: loopback")
+    gain = ls_gain(loop, drive)
+    if not abs(gain / ratio - 1.0) <= tolerance:
+        declared = f" (daq.loopback_ratio {ratio:g} declared)" if ratio != 1.0 else ""
+        raise LabError(f"{source}: the loopback reads {gain:.2f} x the drive{declared}: the DAQ's input range or gain "
+                       f"is wrong (lab.loopback_tolerance {tolerance:g}); check the DAQ's ranges and gains (a monitor "
+                       "output: declare daq.loopback_ratio); nothing was learnt")
+    return gain
+
+
+#: AC coupling: the band judged ends at this share of the suspension's natural frequency (below it every
+#: shaker in the plausibility region responds as ``s^2``, a sensor's high-pass adds an ``s``)
+AC_BAND_SHARE = 0.5
+#: ... a first-order high-pass on the prediction explains that band at most this share of the prediction's
+#: relative residual, and by at least :data:`AC_MIN_IMPROVEMENT` (the plants of the region: 0.42 and 0.08 at worst)
+AC_RESIDUAL_RATIO = 0.35
+AC_MIN_IMPROVEMENT = 0.1
+#: ... with a corner within this range, Hz
+AC_CORNER_RANGE_HZ = (0.05, 5.0)
+#: the corners tried, Hz
+AC_CORNERS_HZ = np.logspace(np.log10(0.02), 1.0, 61)
+
+
+def highpass_fit(measured_n: np.ndarray, predicted_n: np.ndarray, fs_hz: float, band_hz: float) -> dict[str, float]:
+    """How well a first-order high-pass on the prediction explains the measurement below ``band_hz``.
+
+    In the frequency domain (DFT of the whole record, from rest to rest), least squares of
+    ``M(f) ~ g P(f)`` and of ``M(f) ~ g HP_c(f) P(f)`` (``g`` real, ``HP_c = jf / (jf + c)``) over the
+    bins below ``band_hz``, for the corners :data:`AC_CORNERS_HZ`. Returns ``corner_hz`` (the best),
+    ``residual`` (its relative residual) and ``residual_plain`` (the prediction's).
     """
     n = min(measured_n.size, predicted_n.size)
-    e_k = float(np.sqrt(np.mean((measured_n[:n] - predicted_n[:n]) ** 2)))
-    for j, force_j in earlier.items():
-        m = min(n, force_j.size)
-        e_j = float(np.sqrt(np.mean((measured_n[:m] - force_j[:m]) ** 2)))
-        apart = float(np.sqrt(np.mean((predicted_n[:m] - force_j[:m]) ** 2)))
-        if e_j < 0.8 * e_k and apart > e_j:
-            raise LabError(f"{source}: this looks like the recording of play {j}, not play {k}: it differs from "
-                           f"play {j}'s measurement by {e_j:.3g} N RMS and from play {k}'s prediction by {e_k:.3g} N; "
-                           f"play play{k:02d}/drive.csv and hand in its recording")
+    f = np.fft.rfftfreq(n, 1.0 / fs_hz)
+    sel = (f > 0) & (f <= band_hz)
+    m, p, f = np.fft.rfft(measured_n[:n])[sel], np.fft.rfft(predicted_n[:n])[sel], f[sel]
+    norm = float(np.linalg.norm(m))
+    if norm <= 0 or not np.any(p):
+        return {"corner_hz": float("nan"), "residual": 1.0, "residual_plain": 1.0}
+
+    def residual(b: np.ndarray) -> float:
+        den = float(np.real(np.vdot(b, b)))
+        g = float(np.real(np.vdot(b, m))) / den if den > 0 else 0.0
+        return float(np.linalg.norm(m - g * b)) / norm
+
+    plain = residual(p)
+    fits = [residual(p * (1j * f / (1j * f + c))) for c in AC_CORNERS_HZ]
+    i = int(np.argmin(fits))
+    return {"corner_hz": float(AC_CORNERS_HZ[i]), "residual": fits[i], "residual_plain": plain}
+
+
+def check_ac_coupling(source: str, fit: dict[str, float], channel: str = "acceleration_m_s2") -> None:
+    """Refuse a measurement that a first-order high-pass on the prediction explains much better than the
+    prediction (:func:`highpass_fit`): an AC-coupled sensor with no ``daq.highpass_hz`` declared hides the
+    low-frequency force the loop would score and correct."""
+    lo, hi = AC_CORNER_RANGE_HZ
+    c, r, plain = fit["corner_hz"], fit["residual"], fit["residual_plain"]
+    if lo <= c <= hi and r <= AC_RESIDUAL_RATIO * plain and plain - r >= AC_MIN_IMPROVEMENT:
+        what = "acceleration" if channel == "acceleration_m_s2" else "force"
+        raise LabError(f"{source}: the {what} looks AC-coupled near {c:.2g} Hz: declare daq.highpass_hz "
+                       f"({{{channel}: {c:.2g}}}, the sensor's corner from its data sheet; frozen at lab init: a new "
+                       f"lab folder) (a first-order high-pass on the prediction leaves {r:.0%} of the measurement "
+                       f"below the suspension's band unexplained, the prediction alone {plain:.0%})")
 
 
 def check_sensors_agree(source: str, gain: float, tolerance: float) -> None:

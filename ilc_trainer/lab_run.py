@@ -78,6 +78,20 @@ class LabRun:
             return float(self.limits["sensor_tolerance"])
         return float(self.settings.sensor_tolerance)
 
+    @property
+    def loopback_tolerance(self) -> float:
+        """``lab.loopback_tolerance`` as frozen at ``lab init`` (a lab folder frozen before it: the default)."""
+        if self.limits is not None:
+            return float(self.limits.get("loopback_tolerance", LabConfig().loopback_tolerance))
+        return float(self.settings.loopback_tolerance)
+
+    @property
+    def highpass_hz(self) -> dict[str, float]:
+        """``daq.highpass_hz`` as frozen at ``lab init`` (a lab folder frozen before it: none, DC-coupled)."""
+        if self.limits is not None:
+            return dict(self.limits.get("highpass_hz") or {})
+        return dict(self.config.daq.highpass_hz)
+
     def corners(self) -> list[ShakerModel]:
         """The models every play is checked on besides the loop's own: the corners of the plausibility region
         around the run's shaker (``lab.max_refit_pct``) and of the offline drive's robust region."""

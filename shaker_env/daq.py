@@ -177,6 +177,45 @@ def check_spec(spec: DaqSpec) -> None:
         raise ValueError("daq: a ',' delimiter cannot go with a ',' decimal separator")
 
 
+#: channels ``daq.highpass_hz`` may name: the force the loop scores comes from one of them
+HIGHPASS_CHANNELS: tuple[str, ...] = ("acceleration_m_s2", "force_n")
+#: the corners a first-order AC coupling of a sensor may have, Hz (an IEPE accelerometer: 0.1 to a few Hz)
+HIGHPASS_RANGE_HZ: tuple[float, float] = (0.01, 10.0)
+
+
+def check_highpass(highpass_hz: Mapping[str, Any], where: str = "daq.highpass_hz") -> dict[str, float]:
+    """``daq.highpass_hz`` checked: canonical channel -> a first-order high-pass corner in :data:`HIGHPASS_RANGE_HZ`, Hz.
+
+    Raises:
+        ValueError: naming ``where.<channel>`` for a channel other than :data:`HIGHPASS_CHANNELS` or a corner
+            that is not a number in the range.
+    """
+    lo, hi = HIGHPASS_RANGE_HZ
+    out = {}
+    for name, value in dict(highpass_hz or {}).items():
+        if name not in HIGHPASS_CHANNELS:
+            raise ValueError(f"{where}: {name!r}: only {' or '.join(HIGHPASS_CHANNELS)} is modelled as AC-coupled "
+                             "(the channel the loop's force comes from)")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= float(value) <= hi:
+            raise ValueError(f"{where}.{name}: expected a corner in Hz between {lo:g} and {hi:g} (a first-order "
+                             f"high-pass, e.g. 1.0 for an IEPE accelerometer), got {value!r}")
+        out[name] = float(value)
+    return out
+
+
+def highpass(x: np.ndarray, fs_hz: float, corner_hz: float) -> np.ndarray:
+    """``x`` through a first-order high-pass at ``corner_hz`` (an AC-coupled sensor), causal, from rest.
+
+    The analogue ``s / (s + 2 pi f_c)`` discretised bilinearly (``scipy.signal.butter`` order 1, which
+    pre-warps the corner) and applied with ``lfilter``: a recording that starts at rest is filtered as
+    the sensor's coupling filtered it.
+    """
+    from scipy import signal
+
+    b, a = signal.butter(1, corner_hz, btype="highpass", fs=fs_hz)
+    return signal.lfilter(b, a, np.asarray(x, dtype=float), axis=-1)
+
+
 def _unit(text: str, where: str) -> tuple[str, float]:
     key = str(text).strip().lower().replace(" ", "")
     if key not in UNITS:

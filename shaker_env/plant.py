@@ -15,7 +15,16 @@ the moving mass's displacement, at a stated sampling rate. The real plant is the
 ``noise_displacement_m``         white sensor noise (RMS) on the measured displacement, m
 ``endstop``                      end stops: a crash shows up in the measurement (default on)
 ``displacement_sensor``          whether the lab measures the displacement (default on)
+``sensors``                      what the sensors and the DAQ get wrong consistently, every play alike
+                                 (:class:`SensorSpec`: a sensitivity or DAQ gain, an AC coupling)
 ================================ =====================================================================
+
+``sensors:`` (:class:`SensorSpec`) simulates the mistakes a lab makes in its config or DAQ rather than in
+one file: ``force_gain`` (the force or acceleration channel reads this x the truth: a true 100 mV/g
+accelerometer declared as 125 mV/g reads 0.8 x), ``displacement_gain``, ``loopback_gain`` (the recorded
+drive, as a DAQ input range set wrong reads it) and ``acceleration_highpass_hz`` (an IEPE
+accelerometer's first-order AC coupling, :func:`shaker_env.daq.highpass`). A common DAQ gain on the
+sensor channels is ``force_gain`` = ``displacement_gain``; on every channel, ``loopback_gain`` too.
 
 The robust region of an identification (:func:`robust_region`) and its corner plants
 (:func:`corner_params`) live here too: every method keeps its offline drive inside the stroke on them.
@@ -120,6 +129,8 @@ class Measurement:
     force_n: np.ndarray
     displacement_m: np.ndarray | None
     fs_hz: float
+    #: the loopback channel reads this x the drive (:attr:`SensorSpec.loopback_gain`)
+    loopback_gain: float = 1.0
 
     @property
     def t_s(self) -> np.ndarray:
@@ -132,14 +143,14 @@ class Measurement:
 
         Row ``k`` holds what is read when the drive's sample ``k`` is written: the rest state in row 0,
         then the response to ``V[..k-1]``. Columns: ``t_s``, ``voltage_v`` (the loopback of ``drive_v``,
-        0 V after it; only with ``drive_v``), ``acceleration_m_s2`` (with ``moving_mass_kg``) or ``force_n``,
+        0 V after it, times :attr:`loopback_gain`; only with ``drive_v``), ``acceleration_m_s2`` (with ``moving_mass_kg``) or ``force_n``,
         and ``displacement_m`` where measured.
         """
         n = self.force_n.size
         cols: dict[str, np.ndarray] = {"t_s": np.arange(n + 1) / self.fs_hz}
         if drive_v is not None:
             drive = np.asarray(drive_v, dtype=float)[: n + 1]
-            cols["voltage_v"] = np.concatenate([drive, np.zeros(n + 1 - drive.size)])
+            cols["voltage_v"] = self.loopback_gain * np.concatenate([drive, np.zeros(n + 1 - drive.size)])
         read = np.concatenate([[0.0], self.force_n])
         if moving_mass_kg is not None:
             cols["acceleration_m_s2"] = read / moving_mass_kg
@@ -176,6 +187,29 @@ class PlantSpec(BaseModel):
                                         description="displacement sensor noise, m RMS")
     endstop: bool = Field(True, description="end stops (a crash shows in the measurement)")
     displacement_sensor: bool = Field(True, description="the lab measures the displacement")
+    sensors: SensorSpec = Field(default_factory=lambda: SensorSpec(),
+                                description="consistent sensor and DAQ mistakes (SensorSpec)")
+
+
+class SensorSpec(BaseModel):
+    """``plant.sensors``: what the lab's sensors and DAQ read wrong, the same in every play (module docstring).
+
+    The gains are what a channel reads over the truth (true sensitivity over the declared one); the noise
+    (``noise_force_n``, ``noise_displacement_m``) is added after them, in the units as read.
+    """
+
+    model_config = ConfigDict(extra="forbid")
+
+    force_gain: float = Field(1.0, gt=0, le=10, allow_inf_nan=False,
+                              description="the force (acceleration) channel reads this x the truth")
+    displacement_gain: float = Field(1.0, gt=0, le=10, allow_inf_nan=False,
+                                     description="the displacement channel reads this x the truth")
+    loopback_gain: float = Field(1.0, gt=0, le=10, allow_inf_nan=False,
+                                 description="the loopback (voltage_v) reads this x the drive played")
+    acceleration_highpass_hz: float | None = Field(None, ge=0.01, le=10, allow_inf_nan=False,
+                                                   description="first-order high-pass corner of the force "
+                                                               "(acceleration) channel, Hz (an IEPE sensor's AC "
+                                                               "coupling; None: DC-coupled)")
 
 
 class BaseModeSpec(BaseModel):
@@ -204,7 +238,9 @@ def parse_plant_spec(data: Any, source: str = "plant") -> PlantSpec:
         for err in exc.errors():
             key = ".".join(str(p) for p in err["loc"])
             if err["type"] == "extra_forbidden":
-                msgs.append(f"{source}: {key}: unknown key; valid keys: {', '.join(PlantSpec.model_fields)}")
+                fields = {"sensors": SensorSpec, "base": BaseModeSpec}.get(str(err["loc"][0]), PlantSpec).model_fields \
+                    if len(err["loc"]) > 1 else PlantSpec.model_fields
+                msgs.append(f"{source}: {key}: unknown key; valid keys: {', '.join(fields)}")
             else:
                 msgs.append(f"{source}: {key}: {err['msg']} (got {err.get('input')!r})")
         raise ValueError("\n".join(msgs)) from None
@@ -221,12 +257,14 @@ class SimulatedPlant:
         endstop: simulate the end stops (a drive beyond the stroke crashes into them).
         displacement_sensor: measure the displacement.
         seed: the sensor noise's seed (each play draws new noise).
+        sensors: consistent sensor and DAQ mistakes (:class:`SensorSpec`; ``None``: none).
         runout_s: how long the DAQ records after the drive ends, s (default: the free response's decay).
     """
 
     def __init__(self, params: ShakerParams, fs_hz: float = 1000.0, *, base: BaseMode | None = None,
                  noise_force_n: float = 0.0, noise_displacement_m: float = 0.0, endstop: bool = True,
-                 displacement_sensor: bool = True, seed: int = 0, runout_s: float | None = None) -> None:
+                 displacement_sensor: bool = True, seed: int = 0, runout_s: float | None = None,
+                 sensors: SensorSpec | None = None) -> None:
         self.params = params
         self.fs_hz = float(fs_hz)
         self.base = base
@@ -234,6 +272,7 @@ class SimulatedPlant:
         self.noise_displacement_m = float(noise_displacement_m)
         self.displacement_sensor = bool(displacement_sensor)
         self.seed = int(seed)
+        self.sensors = sensors if sensors is not None else SensorSpec()
         self.plays = 0
         #: the plant's full dynamics (with end stops if asked): what a drive meets
         self.model = ShakerModel(params, fs_hz=fs_hz, stroke_mode="endstop" if endstop else "ignore", base=base)
@@ -261,7 +300,7 @@ class SimulatedPlant:
         base = BaseMode(**spec.base.model_dump()) if spec.base is not None else None
         return cls(params, fs_hz, base=base, noise_force_n=spec.noise_force_n,
                    noise_displacement_m=spec.noise_displacement_m, endstop=spec.endstop,
-                   displacement_sensor=spec.displacement_sensor, seed=spec.seed)
+                   displacement_sensor=spec.displacement_sensor, seed=spec.seed, sensors=spec.sensors)
 
     def response(self, drive_v: np.ndarray) -> SimResult:
         """The noise-free response to ``drive_v`` followed by the DAQ's run-out recording at 0 V."""
@@ -273,14 +312,22 @@ class SimulatedPlant:
         return sim
 
     def play(self, drive_v: np.ndarray) -> Measurement:
-        """Play ``drive_v`` and return what the sensors record (noise drawn anew for every play)."""
+        """Play ``drive_v`` and return what the sensors record (noise drawn anew for every play), through
+        :attr:`sensors`: the AC coupling on the true force from rest, then each channel's gain, then the noise."""
         sim = self.response(drive_v)
         rng = np.random.default_rng([self.seed, self.plays, 7])
         self.plays += 1
-        force = sim.force_n + (rng.normal(0.0, self.noise_force_n, sim.force_n.size) if self.noise_force_n else 0.0)
+        sens = self.sensors
+        true_force = sim.force_n
+        if sens.acceleration_highpass_hz is not None:
+            from shaker_env.daq import highpass
+
+            true_force = highpass(true_force, self.fs_hz, sens.acceleration_highpass_hz)
+        force = sens.force_gain * true_force + (rng.normal(0.0, self.noise_force_n, sim.force_n.size)
+                                                if self.noise_force_n else 0.0)
         disp = None
         if self.displacement_sensor:
-            disp = sim.displacement_m + (rng.normal(0.0, self.noise_displacement_m, sim.force_n.size)
-                                         if self.noise_displacement_m else 0.0)
+            disp = sens.displacement_gain * sim.displacement_m + (
+                rng.normal(0.0, self.noise_displacement_m, sim.force_n.size) if self.noise_displacement_m else 0.0)
         return Measurement(np.asarray(force, dtype=float), None if disp is None else np.asarray(disp, dtype=float),
-                           self.fs_hz)
+                           self.fs_hz, loopback_gain=sens.loopback_gain)
