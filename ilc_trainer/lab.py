@@ -742,8 +742,7 @@ def _check(run: LabRun, k: int, src: str, meas: MeasuredPlay, pred: dict[str, np
     if meas.loopback_v is not None:  # which drive was played first, then how the DAQ read it
         ratio = run.config.daq.loopback_ratio
         checks.check_right_play(src, k, meas.force_n[:n], pred_f[:n], earlier, loopback_v=meas.loopback_v,
-                                drive_v=drive, loopback_ratio=ratio,
-                                earlier_drives={j: read_drive(run.play_dir(j) / "drive.csv") for j in earlier})
+                                drive_v=drive, earlier_drives={j: read_drive(run.play_dir(j) / "drive.csv") for j in earlier})
         checks.check_loopback_gain(src, meas.loopback_v, drive, ratio, run.loopback_tolerance,
                                    meas.reading.get("align", {}).get("method", "loopback"))
     if lab_coupling.corner_of(run.highpass_hz, meas.force_column) is None:

@@ -294,16 +294,21 @@ def check_amplitude(source: str, ratio: float, bounds: tuple[float, float] = (1 
                        "check the sensor's sensitivity and units")
 
 
-def _closer_earlier(file_n: np.ndarray, this_n: np.ndarray, earlier: dict[int, np.ndarray]) -> tuple[int, float, float] | None:
-    """The earlier signal ``file_n`` is clearly closer to than to ``this_n`` (RMS distance), where the two can be
-    told apart (they differ by more than the file differs from the earlier one): ``(play, e_earlier, e_this)``."""
-    n = min(file_n.size, this_n.size)
-    e_k = float(np.sqrt(np.mean((file_n[:n] - this_n[:n]) ** 2)))
+def _closer_earlier(file_n: np.ndarray, this_n: np.ndarray, earlier: dict[int, np.ndarray],
+                    free_gain: bool = False) -> tuple[int, float, float] | None:
+    """The earlier signal ``file_n`` is clearly closer to than to ``this_n`` (RMS distance; with ``free_gain``
+    each after its least-squares gain: shape only), where the two can be told apart (they differ by more
+    than the file differs from the earlier one): ``(play, e_earlier, e_this)``."""
+    def dist(a: np.ndarray, b: np.ndarray) -> float:
+        m = min(a.size, b.size)
+        a, b = a[:m], b[:m]
+        g = ls_gain(a, b) if free_gain else 1.0
+        return float(np.sqrt(np.mean((a - g * b) ** 2)))
+
+    e_k = dist(file_n, this_n)
     best = None
     for j, sig_j in earlier.items():
-        m = min(n, sig_j.size)
-        e_j = float(np.sqrt(np.mean((file_n[:m] - sig_j[:m]) ** 2)))
-        apart = float(np.sqrt(np.mean((this_n[:m] - sig_j[:m]) ** 2)))
+        e_j, apart = dist(file_n, sig_j), dist(this_n, sig_j)
         if e_j < 0.8 * e_k and apart > e_j and (best is None or e_j < best[1]):
             best = (j, e_j, e_k)
     return best
@@ -311,25 +316,25 @@ def _closer_earlier(file_n: np.ndarray, this_n: np.ndarray, earlier: dict[int, n
 
 def check_right_play(source: str, k: int, measured_n: np.ndarray, predicted_n: np.ndarray,
                      earlier: dict[int, np.ndarray], *, loopback_v: np.ndarray | None = None,
-                     drive_v: np.ndarray | None = None, earlier_drives: dict[int, np.ndarray] | None = None,
-                     loopback_ratio: float = 1.0) -> None:
+                     drive_v: np.ndarray | None = None, earlier_drives: dict[int, np.ndarray] | None = None) -> None:
     """Refuse the recording of an earlier play handed in as play ``k``'s.
 
-    With a loopback (``loopback_v``, over ``loopback_ratio``) the file says which drive was played: it is an
-    earlier play's where it is clearly closer to that play's drive (``earlier_drives``) than to this one's
-    (``drive_v``); otherwise it is this play's recording, whatever its force looks like (a force like an
+    With a loopback (``loopback_v``) the file says which drive was played: it is an earlier play's where its
+    shape (each scaled by its least-squares gain: a level and a DAQ gain are gains) is clearly closer to that
+    play's drive (``earlier_drives``) than to this one's (``drive_v``); otherwise it is this play's recording, whatever its force looks like (a force like an
     earlier play's then is the shaker's doing, not the file's). Without one, the file is the earlier play's
     when it is clearly closer to that play's measurement than to this play's prediction (RMS distance: gain
     and shape), and the two can be told apart: they differ by more than the file differs from the earlier
     measurement. A converged loop, whose consecutive plays are nearly the same, cannot be told apart and passes.
     """
     if loopback_v is not None and drive_v is not None:
-        found = _closer_earlier(np.asarray(loopback_v) / loopback_ratio, np.asarray(drive_v), earlier_drives or {})
+        # shape only: a play's level is a gain, and so is a DAQ's wrong range (judged next, on this drive)
+        found = _closer_earlier(np.asarray(loopback_v), np.asarray(drive_v), earlier_drives or {}, free_gain=True)
         if found:
             j, e_j, e_k = found
-            raise LabError(f"{source}: the loopback is play {j}'s drive, not play {k}'s (it differs from play {j}'s "
-                           f"drive by {e_j:.3g} V RMS and from play {k}'s by {e_k:.3g} V): play play{k:02d}/drive.csv "
-                           "and hand in its recording")
+            raise LabError(f"{source}: the loopback is play {j}'s drive, not play {k}'s (scaled to each, it differs "
+                           f"from play {j}'s by {e_j:.3g} V RMS and from play {k}'s by {e_k:.3g} V): play "
+                           f"play{k:02d}/drive.csv and hand in its recording")
         return
     found = _closer_earlier(measured_n, predicted_n, earlier)
     if found:
