@@ -12,11 +12,15 @@ One ``lab next``, top to bottom (:func:`next_play`):
 
 1. read the DAQ file of the last play (:mod:`shaker_env.daq`: any dialect, units and the ``daq:`` block;
    time plus acceleration or force, optionally displacement and the drive's loopback) and place it on the
-   drive's time grid (``lab.align``, :mod:`ilc_trainer.lab_align`; resampled);
+   drive's time grid (``lab.align``, :mod:`ilc_trainer.lab_align`; resampled); an AC-coupled channel
+   declared in ``daq.highpass_hz`` is completed below its corner by the play's model
+   (:mod:`ilc_trainer.lab_coupling`);
 2. check it (:mod:`ilc_trainer.lab_checks`, each refusal one line): not a file the loop wrote, the play's
    own files unedited, the rate, live and unclipped channels, correlated with the prediction (sign and
    lag judged within the lag bound), no units factor, the recording of this play and not an earlier
-   one's, no abort rule hit, displacement and force agreeing within ``lab.sensor_tolerance``;
+   one's (by the loopback where there is one), the loopback's gain 1 (``daq.loopback_ratio``) within
+   ``lab.loopback_tolerance``, no undeclared AC coupling, no abort rule hit, displacement and force
+   agreeing within ``lab.sensor_tolerance``;
 3. score the play against the reference at its level (RMSE, r, e, c, OPR, peak displacement, lag);
 4. refit the model (parameters and latency) from the latest plays within the plausibility region frozen at
    ``lab init`` (a play only a shaker outside it explains is refused) and keep whichever predicts them better;
@@ -739,16 +743,12 @@ def _check(run: LabRun, k: int, src: str, meas: MeasuredPlay, pred: dict[str, np
             disp_meas = None
         else:
             checks.check_channel(src, "displacement_m", meas.channels["displacement_m"], meas.file_fs_hz)
-    if meas.loopback_v is not None:  # which drive was played first, then how the DAQ read it
-        ratio = run.config.daq.loopback_ratio
-        checks.check_right_play(src, k, meas.force_n[:n], pred_f[:n], earlier, loopback_v=meas.loopback_v,
-                                drive_v=drive, earlier_drives={j: read_drive(run.play_dir(j) / "drive.csv") for j in earlier})
-        checks.check_loopback_gain(src, meas.loopback_v, drive, ratio, run.loopback_tolerance,
-                                   meas.reading.get("align", {}).get("method", "loopback"))
-    if lab_coupling.corner_of(run.highpass_hz, meas.force_column) is None:
-        checks.check_ac_coupling(src, checks.highpass_fit(meas.force_n, pred_f, run.fs_hz, checks.AC_BAND_SHARE *
-                                                          run.model.params.omega_a_rad_s / (2 * np.pi)),
-                                 meas.force_column)
+    # a loopback not where the drive was placed (lab.align time or prediction) is judged as none: the lag names it
+    loop = meas.loopback_v if meas.loopback_v is not None and checks.loopback_matches(meas.loopback_v, drive) else None
+    if loop is not None:  # which drive was played first, then how the DAQ read it
+        checks.check_right_play(src, k, meas.force_n[:n], pred_f[:n], earlier, loopback_v=loop, drive_v=drive,
+                                earlier_drives={j: read_drive(run.play_dir(j) / "drive.csv") for j in earlier})
+        checks.check_loopback_gain(src, loop, drive, run.config.daq.loopback_ratio, run.loopback_tolerance)
     # Sign and lag are judged within the lag bound: a periodic force matches itself inverted half a period
     # away, so the best match over a wide window would call a slower shaker's response an inverted sensor.
     # The wide window (a second either way) only names a clock offset, where it matches clearly better.
@@ -778,6 +778,10 @@ def _check(run: LabRun, k: int, src: str, meas: MeasuredPlay, pred: dict[str, np
     if not lag_corr >= s.min_correlation:
         raise LabError(f"{src}: correlation with the predicted force of play {k} is {lag_corr:.2f} at best (below "
                        f"lab.min_correlation {s.min_correlation:g}): not the response to this drive?")
+    if lab_coupling.corner_of(run.highpass_hz, meas.force_column) is None:  # after the lag: a late file is no high-pass
+        checks.check_ac_coupling(src, checks.highpass_fit(meas.force_n, pred_f, run.fs_hz, checks.AC_BAND_SHARE *
+                                                          run.model.params.omega_a_rad_s / (2 * np.pi)),
+                                 meas.force_column)
     # units first (the most specific reading), then the right play, then any other gain
     gain = rms_ratio(meas.force_n[:n], pred_f[:n])
     checks.check_units(src, gain, "force")
@@ -785,7 +789,7 @@ def _check(run: LabRun, k: int, src: str, meas: MeasuredPlay, pred: dict[str, np
         x_pred = pred["displacement_m"][:n]
         checks.check_units(src, float(np.sign(ls_gain(disp_meas[:n], x_pred))) * rms_ratio(disp_meas[:n], x_pred),
                            "displacement")
-    if meas.loopback_v is None:  # with one, the loopback named the play above
+    if loop is None:  # with one, the loopback named the play above
         checks.check_right_play(src, k, meas.force_n[:n], pred_f[:n], earlier)
     checks.check_amplitude(src, gain, checks.amplitude_bounds(run.model, run.corners(), _padded(drive, meas.covered), n))
     return {"displacement_m": disp_meas, "lag": lag, "lag_correlation": lag_corr, "correlation": corr,

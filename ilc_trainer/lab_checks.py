@@ -344,19 +344,23 @@ def check_right_play(source: str, k: int, measured_n: np.ndarray, predicted_n: n
                        f"play play{k:02d}/drive.csv and hand in its recording")
 
 
-def check_loopback_gain(source: str, loopback_v: np.ndarray, drive_v: np.ndarray, ratio: float, tolerance: float,
-                        align: str = "loopback") -> float:
-    """Refuse a loopback whose least-squares gain against the drive played (over the drive's samples, as
-    aligned) is not ``ratio`` (``daq.loopback_ratio``) within ``tolerance`` (``lab.loopback_tolerance``): the
-    loopback goes through the DAQ like the sensors, so a wrong input range or gain shows on it. Returns the gain."""
+def loopback_matches(loopback_v: np.ndarray, drive_v: np.ndarray) -> bool:
+    """Whether the loopback, where the alignment placed the drive, is a drive at all (normalised correlation
+    at least :data:`ilc_trainer.lab_align.MIN_LOOPBACK_CORRELATION`; always so when aligned by it)."""
     from ilc_trainer.lab_align import MIN_LOOPBACK_CORRELATION
 
     loop, drive = np.asarray(loopback_v, dtype=float), np.asarray(drive_v, dtype=float)
-    corr = float(np.corrcoef(loop, drive)[0, 1]) if np.std(loop) > 0 and np.std(drive) > 0 else 0.0
-    if not corr >= MIN_LOOPBACK_CORRELATION:  # placed by the file's clock or the force, not by the loopback
-        raise LabError(f"{source}: the loopback (voltage_v) matches the drive with a correlation of {corr:.2f} where "
-                       f"lab.align {align} placed the drive: not this play's drive, or the file's clock is off; set "
-                       "lab.align: loopback")
+    if not (np.std(loop) > 0 and np.std(drive) > 0):
+        return False
+    return bool(np.corrcoef(loop, drive)[0, 1] >= MIN_LOOPBACK_CORRELATION)
+
+
+def check_loopback_gain(source: str, loopback_v: np.ndarray, drive_v: np.ndarray, ratio: float,
+                        tolerance: float) -> float:
+    """Refuse a loopback whose least-squares gain against the drive played (over the drive's samples, as
+    aligned) is not ``ratio`` (``daq.loopback_ratio``) within ``tolerance`` (``lab.loopback_tolerance``): the
+    loopback goes through the DAQ like the sensors, so a wrong input range or gain shows on it. Returns the gain."""
+    loop, drive = np.asarray(loopback_v, dtype=float), np.asarray(drive_v, dtype=float)
     gain = ls_gain(loop, drive)
     if not abs(gain / ratio - 1.0) <= tolerance:
         declared = f" (daq.loopback_ratio {ratio:g} declared)" if ratio != 1.0 else ""
