@@ -13,12 +13,15 @@ One ``lab next``, top to bottom (:func:`next_play`):
 1. read the DAQ file of the last play (:mod:`shaker_env.daq`: any dialect, units and the ``daq:`` block;
    time plus acceleration or force, optionally displacement and the drive's loopback, a mapped one absent
    named in the reading) and place it on the drive's time grid (``lab.align``, :mod:`ilc_trainer.lab_align`;
-   resampled);
+   resampled); an AC-coupled channel declared in ``daq.highpass_hz`` is completed below its corner by the
+   play's model (:mod:`ilc_trainer.lab_coupling`);
 2. check it (:mod:`ilc_trainer.lab_checks`, each refusal one line): not a file the loop wrote, the play's
    own files unedited, the displacement and loopback channels the earlier plays' recordings had, the rate,
    live and unclipped channels, correlated with the prediction (sign and
    lag judged within the lag bound), no units factor, the recording of this play and not an earlier
-   one's, no abort rule hit, displacement and force agreeing within ``lab.sensor_tolerance``;
+   one's (by the loopback where there is one), the loopback's gain 1 (``daq.loopback_ratio``) within
+   ``lab.loopback_tolerance``, no undeclared AC coupling, no abort rule hit, displacement and force
+   agreeing within ``lab.sensor_tolerance``;
 3. score the play against the reference at its level (RMSE, r, e, c, OPR, peak displacement, lag);
 4. refit the model (parameters and latency) from the latest plays within the plausibility region frozen at
    ``lab init`` (a play only a shaker outside it explains is refused) and keep whichever predicts them better;
@@ -52,7 +55,7 @@ from typing import Any
 import numpy as np
 
 from ilc_trainer import lab_checks as checks
-from ilc_trainer import lab_convergence, lab_plan
+from ilc_trainer import lab_convergence, lab_coupling, lab_plan
 from ilc_trainer.lab_checks import LabError, ls_gain, rms_ratio
 from ilc_trainer.lab_network import NETWORK_DRIVE_NAME, NETWORK_PLAYS, learn_plant
 from ilc_trainer.lab_report import status, status_rows, stop_advice, table, write_status  # noqa: F401 (the verbs)
@@ -115,6 +118,9 @@ class MeasuredPlay:
         channels: the file's own samples (before resampling), SI, by canonical name (``force_n`` is the
             force used, from ``acceleration_m_s2`` where the file has no force).
         notes: how the file was read where that needs saying (one line each).
+        loopback_v: the file's loopback (``voltage_v``) where the alignment put the drive, one value per
+            drive sample (the DAQ's row at the drive sample's write time), V (``None``: no loopback).
+        force_column: the file's channel the force comes from (``force_n`` or ``acceleration_m_s2``).
     """
 
     force_n: np.ndarray
@@ -128,6 +134,8 @@ class MeasuredPlay:
     channels: dict[str, np.ndarray]
     notes: list[str]
     reading: dict[str, Any] = field(default_factory=dict)
+    loopback_v: np.ndarray | None = None
+    force_column: str = "acceleration_m_s2"
 
 
 def read_measured(path: Path, fs_hz: float, n_drive: int, n_total: int, moving_mass_kg: float, *,
@@ -208,8 +216,9 @@ def read_measured(path: Path, fs_hz: float, n_drive: int, n_total: int, moving_m
                           f"({1e3 * where['pretrigger_s']:.1f} ms after the recording's start"
                           + (f", correlation {where['correlation']:.3f}" if where["correlation"] is not None else "")
                           + ")")
+    loop_grid = None if loop is None else np.interp(start + np.arange(n_drive) / fs_hz, t, loop)
     return MeasuredPlay(f_grid, x_grid, covered, file_fs, bool(resampled), hashlib.sha256(raw).hexdigest(), raw,
-                        t, channels, notes, reading)
+                        t, channels, notes, reading, loop_grid, force_col)
 
 
 
@@ -589,7 +598,7 @@ def _freeze(run: LabRun) -> None:
     """Write ``lab/limits.json`` from the run as it is now and use it from here on."""
     run.lab_dir.mkdir(parents=True, exist_ok=True)
     run.limits = checks.limits_document(run.model.params, run.reference_sha256(), run.v_max_v,
-                                        run.stroke_limit_m(), run.settings)
+                                        run.stroke_limit_m(), run.settings, run.config.daq.highpass_hz)
     checks.write_limits(run.lab_dir, run.limits)
 
 
@@ -659,6 +668,7 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
                          predicted_n=pred["force_n"], daq_spec=run.config.daq.model_dump(),
                          align=run.settings.align, max_pretrigger_s=run.settings.max_pretrigger_s,
                          max_lag_s=run.settings.max_lag_s)
+    meas = lab_coupling.coupled(run, meas, drive, d)  # daq.highpass_hz: the force taken is F_est from here on
     horizon = meas.covered
     pred_f = pred["force_n"][:horizon]
     # 2: check (ilc_trainer.lab_checks: each refusal one line, nothing written)
@@ -719,7 +729,7 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     # refit alone (a sensitivity typo moves the refit and the measured state together)
     dep_name, dep_pct = lab_plan.departure(model.params, run.model.params)
     departed = abs(dep_pct) > run.frozen("max_change_from_identified_pct")
-    corroborated = disp_meas is not None or "voltage_v" in meas.reading.get("columns", {})
+    corroborated = disp_meas is not None or meas.loopback_v is not None  # the loopback's gain was checked
     region, region_why = lab_plan.next_region(run.model.params, _play_plan(run, _model_doc(d)).region, refit_info,
                                               level, corroborated, run.max_refit_pct)
     plan = run.planning(region, model, departed)
@@ -910,6 +920,12 @@ def _check(run: LabRun, k: int, src: str, meas: MeasuredPlay, pred: dict[str, np
             disp_meas = None
         else:
             checks.check_channel(src, "displacement_m", meas.channels["displacement_m"], meas.file_fs_hz)
+    # a loopback not where the drive was placed (lab.align time or prediction) is judged as none: the lag names it
+    loop = meas.loopback_v if meas.loopback_v is not None and checks.loopback_matches(meas.loopback_v, drive) else None
+    if loop is not None:  # which drive was played first, then how the DAQ read it
+        checks.check_right_play(src, k, meas.force_n[:n], pred_f[:n], earlier, loopback_v=loop, drive_v=drive,
+                                earlier_drives={j: read_drive(run.play_dir(j) / "drive.csv") for j in earlier})
+        checks.check_loopback_gain(src, loop, drive, run.config.daq.loopback_ratio, run.loopback_tolerance)
     # Sign and lag are judged within the lag bound: a periodic force matches itself inverted half a period
     # away, so the best match over a wide window would call a slower shaker's response an inverted sensor.
     # The wide window (a second either way) only names a clock offset, where it matches clearly better.
@@ -939,6 +955,10 @@ def _check(run: LabRun, k: int, src: str, meas: MeasuredPlay, pred: dict[str, np
     if not lag_corr >= s.min_correlation:
         raise LabError(f"{src}: correlation with the predicted force of play {k} is {lag_corr:.2f} at best (below "
                        f"lab.min_correlation {s.min_correlation:g}): not the response to this drive?")
+    if lab_coupling.corner_of(run.highpass_hz, meas.force_column) is None:  # after the lag: a late file is no high-pass
+        checks.check_ac_coupling(src, checks.highpass_fit(meas.force_n, pred_f, run.fs_hz, checks.AC_BAND_SHARE *
+                                                          run.model.params.omega_a_rad_s / (2 * np.pi)),
+                                 meas.force_column)
     # units first (the most specific reading), then the right play, then any other gain
     gain = rms_ratio(meas.force_n[:n], pred_f[:n])
     checks.check_units(src, gain, "force")
@@ -946,7 +966,8 @@ def _check(run: LabRun, k: int, src: str, meas: MeasuredPlay, pred: dict[str, np
         x_pred = pred["displacement_m"][:n]
         checks.check_units(src, float(np.sign(ls_gain(disp_meas[:n], x_pred))) * rms_ratio(disp_meas[:n], x_pred),
                            "displacement")
-    checks.check_right_play(src, k, meas.force_n[:n], pred_f[:n], earlier)
+    if loop is None:  # with one, the loopback named the play above
+        checks.check_right_play(src, k, meas.force_n[:n], pred_f[:n], earlier)
     checks.check_amplitude(src, gain, checks.amplitude_bounds(run.model, run.corners(), _padded(drive, meas.covered), n))
     return {"displacement_m": disp_meas, "lag": lag, "lag_correlation": lag_corr, "correlation": corr,
             "gain": gain, "warnings": warnings}

@@ -87,6 +87,20 @@ class LabRun:
         """``lab.max_refit_pct`` as frozen: the plausibility region's half-width around the run's shaker, %."""
         return self.frozen("max_refit_pct")
 
+    @property
+    def loopback_tolerance(self) -> float:
+        """``lab.loopback_tolerance`` as frozen at ``lab init`` (a lab folder frozen before it: the default)."""
+        if self.limits is not None:
+            return float(self.limits.get("loopback_tolerance", LabConfig().loopback_tolerance))
+        return float(self.settings.loopback_tolerance)
+
+    @property
+    def highpass_hz(self) -> dict[str, float]:
+        """``daq.highpass_hz`` as frozen at ``lab init`` (a lab folder frozen before it: none, DC-coupled)."""
+        if self.limits is not None:
+            return dict(self.limits.get("highpass_hz") or {})
+        return dict(self.config.daq.highpass_hz)
+
     def corners(self) -> list[ShakerModel]:
         """The shakers a measurement may come from: the corners of the plausibility region around the run's
         shaker (``lab.max_refit_pct``) and of the offline drive's robust region."""

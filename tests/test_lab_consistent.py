@@ -116,7 +116,7 @@ def test_a_shaker_that_changes_is_never_called_converged_and_stays_within_the_st
     changed = plant_for(run_dir, mismatch_pct=3, seed=11, noise_force_n=0.5,
                         params={k: getattr(plant.params, k) * f for k, f in change.items()})
     written, results = campaign(run_dir, tmp_path, plant, 7, plant_after=changed, change_after=4)
-    for k, (peak_m, volts) in enumerate(written, start=1):
+    for k, (peak_m, _volts) in enumerate(written, start=1):
         assert peak_m <= STROKE_M * (1 + 1e-6) or k == 5, f"play {k}: {100 * peak_m:.2f} cm"
     after = [r for r in results[4:] if isinstance(r, dict)]
     assert not any(r["measured"]["converged"] for r in after[:1])
