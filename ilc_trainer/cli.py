@@ -71,6 +71,8 @@ def acceptance_line(doc: dict[str, Any]) -> str:
 
 def summary_table(doc: dict[str, Any], run_dir: Path, name: str) -> str:
     """The one-screen summary printed at the end: metrics, acceptance bands and limits."""
+    from ilc_trainer.outputs import reference_line
+
     rows = [("RMSE (N)", f"{doc['rmse_n']:.3f}", "", ""), ("OPR (%)", f"{doc['opr_pct']:.1f}", "", "")]
     for key, (op, limit) in ACCEPTANCE.items():
         value = doc[key]
@@ -92,6 +94,8 @@ def summary_table(doc: dict[str, Any], run_dir: Path, name: str) -> str:
     lines = [head, f"  {'metric':<{width}}  {'value':>10}  {'band':<9} ok"]
     lines += [f"  {a:<{width}}  {b:>10}  {c:<9} {d}" for a, b, c, d in rows]
     lines.append(f"  {acceptance_line(doc)}")
+    if (ref_line := reference_line(doc)) is not None:
+        lines.append(f"  {ref_line}")
     lines.append(f"  run directory: {run_dir}")
     return "\n".join(lines)
 

@@ -137,7 +137,7 @@ def run_method_cli(
             shaker cannot follow the reference.
     """
     from ilc_trainer import rundir
-    from ilc_trainer.outputs import write_run
+    from ilc_trainer.outputs import reference_line, write_run
 
     def _main() -> int:
         config = config_from_args(args)
@@ -163,6 +163,8 @@ def run_method_cli(
             doc = write_run(result, config, run_dir, figures=config.output.figures)
         print(summary(result, doc, run_dir))
         print(f"  {doc['verdict']['text']}")
+        if (ref_line := reference_line(doc)) is not None:
+            print(f"  {ref_line}")
         return 0
 
     return run_cli(_main)

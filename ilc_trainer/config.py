@@ -92,6 +92,8 @@ class WindowConfig(_Section):
 
     start_s: float = Field(0.0, ge=0, description="where the window starts, s after the file's first sample")
     duration_s: float | None = Field(None, gt=0, description="its length, s (default: to the file's end)")
+    taper_s: float = Field(0.5, ge=0, description="raised-cosine fade at each edge, s (0: none); a cut mid-stride "
+                           "would otherwise step from 0 to the force there")
 
 
 class ReferenceConfig(_Strict):
@@ -596,7 +598,8 @@ class Config(_Section):
                 if ref.window is not None:
                     recording = references.window(recording, ref.window.start_s, ref.window.duration_s)
                 return references.prepare(recording, fs_hz=ref.fs_hz, pad_samples=ref.pad_samples,
-                                          max_duration_s=ref.max_duration_s, min_samples=window)
+                                          max_duration_s=ref.max_duration_s, min_samples=window,
+                                          taper_s=ref.window.taper_s if ref.window is not None else 0.0)
             except ValueError as exc:
                 text = str(exc)
                 where = "" if text.startswith(str(path)) else f"{path}: "
@@ -632,6 +635,8 @@ class Config(_Section):
             path = self.resolve(ref.file)
             try:
                 doc["file_sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
+                if ref.window is not None:  # the window and its taper make other samples from the same file
+                    doc["window"] = ref.window.model_dump(mode="json")
             except OSError as exc:
                 raise ConfigError(f"{self.source}: reference.file: {path}: cannot be read ({exc.strerror or exc})") from None
         else:

@@ -96,11 +96,45 @@ def metrics_document(result: RunResult, tolerance_n: float = 10.0) -> dict[str, 
         fs_hz=float(result.reference.fs_hz),
         tolerance_n=float(tolerance_n),
     )
+    doc["reference"] = reference_summary(result.reference)
     doc.update(result.extra)
     # the two verdicts (the drive's bands, the reference's capacity), the same for every method
     doc["verdict"] = verdicts(doc, doc.get("capacity") if isinstance(doc.get("capacity"), dict) else None)
     doc["history"] = result.history
     return doc
+
+
+def reference_summary(reference: Reference) -> dict[str, Any]:
+    """What the reference's preparation took away (``metrics.json``'s ``reference``).
+
+    ``removed_mean_n``: the static mean removed, N (an inertial shaker makes no static force, so the
+    replicated force is the recording minus it); for a file reference ``file``, and ``window``: the part of
+    the file used and its edge taper.
+    """
+    out: dict[str, Any] = {"removed_mean_n": float(reference.removed_offset_n)}
+    meta = reference.meta if isinstance(reference.meta, dict) else {}
+    if "kind" not in meta and meta.get("source"):  # a synthetic reference names its generator's kind
+        out["file"] = str(meta["source"])
+    win = meta.get("window")
+    if isinstance(win, dict):
+        out["window"] = {"start_s": float(win["start_s"]), "duration_s": float(win["duration_s"]),
+                         "taper_s": float(meta.get("taper_s", 0.0))}
+    return out
+
+
+def reference_line(doc: dict[str, Any]) -> str | None:
+    """The console line saying what the reference's preparation removed, from a metrics document; None for
+    a synthetic reference (generated around its own mean) or a document without it."""
+    ref = doc.get("reference")
+    if not isinstance(ref, dict) or "file" not in ref:
+        return None
+    line = (f"reference: its static mean of {ref['removed_mean_n']:.1f} N removed "
+            "(an inertial shaker makes no static force)")
+    win = ref.get("window")
+    if isinstance(win, dict):
+        line += (f"; window {win['start_s']:g}-{win['start_s'] + win['duration_s']:g} s, "
+                 + (f"edges tapered over {win['taper_s']:g} s" if win["taper_s"] else "edges not tapered"))
+    return line
 
 
 def run_capacity(run_dir: str | Path) -> dict[str, Any] | None:

@@ -131,11 +131,16 @@ MIN_DYNAMIC_N = 1e-3
 
 
 def prepare(recording: Recording, fs_hz: float = 1000.0, pad_samples: int = 500, *,
-            max_duration_s: float = MAX_DURATION_S, min_samples: int = 2) -> Reference:
-    """Sum the feet, remove the static offset (mean), resample to ``fs_hz`` and pad (Section 2, 4.2).
+            max_duration_s: float = MAX_DURATION_S, min_samples: int = 2, taper_s: float = 0.0) -> Reference:
+    """Sum the feet, remove the static offset (mean), resample to ``fs_hz``, taper and pad (Section 2, 4.2).
 
     Resampling is polyphase with scipy's anti-aliasing FIR (``scipy.signal.resample_poly``). The mean
     is taken relative to the first sample, so a large static load loses no precision.
+
+    ``taper_s`` > 0 (``reference.window.taper_s``) fades both edges in and out with a raised cosine
+    (:func:`taper`): a window cut from the middle of a walk starts and ends mid-stride, and without it the
+    padded reference would step from 0 to the force at the cut, which no shaker can follow. The taper is
+    recorded in ``meta["taper_s"]``.
 
     Args:
         recording: the forces as read.
@@ -143,11 +148,12 @@ def prepare(recording: Recording, fs_hz: float = 1000.0, pad_samples: int = 500,
         pad_samples: zeros added at both ends.
         max_duration_s: longer recordings are refused (``reference.max_duration_s`` in a config).
         min_samples: shortest accepted length at ``fs_hz`` before padding (e.g. the observation window).
+        taper_s: length of each edge's raised-cosine fade, s (0: none).
 
     Raises:
         ValueError: saying what is wrong: too few samples, NaN/inf, |F| beyond :data:`MAX_FORCE_N`, no
-            dynamic content (constant after removing the mean), longer than ``max_duration_s`` or
-            shorter than ``min_samples``.
+            dynamic content (constant after removing the mean), longer than ``max_duration_s``,
+            shorter than ``min_samples``, or a taper longer than half the recording.
     """
     total = np.asarray(recording.total_n, dtype=float)
     if total.size < 2:
@@ -184,9 +190,37 @@ def prepare(recording: Recording, fs_hz: float = 1000.0, pad_samples: int = 500,
                          f"than the observation window of {min_samples} samples ({min_samples / fs_hz:.3g} s)")
     ratio = Fraction(float(fs_hz) / float(recording.fs_hz)).limit_denominator(1000)
     resampled = signal.resample_poly(centred, ratio.numerator, ratio.denominator, padtype="line")
+    if taper_s:
+        resampled = taper(resampled, fs_hz, taper_s)
     meta = dict(recording.meta)
     meta.update(source_fs_hz=float(recording.fs_hz), n_dropouts=int(recording.n_dropouts))
+    if taper_s:
+        meta["taper_s"] = float(taper_s)
     return Reference(pad(resampled, pad_samples), float(fs_hz), int(pad_samples), offset, meta)
+
+
+def taper(force_n: np.ndarray, fs_hz: float, taper_s: float) -> np.ndarray:
+    """``force_n`` faded in and out over ``taper_s`` at each end with a raised cosine (a Tukey window).
+
+    The first and last samples become exactly 0 and the fade's slope is continuous, so a padded reference
+    has no step at its edges (the largest sample-to-sample change the fade adds is about
+    ``pi / (2 * taper_s * fs_hz)`` of the force there).
+
+    Raises:
+        ValueError: naming ``reference.window.taper_s`` where it is negative or longer than half the signal.
+    """
+    force_n = np.asarray(force_n, dtype=float)
+    n = force_n.size
+    if not (math.isfinite(taper_s) and taper_s >= 0):
+        raise ValueError(f"reference.window.taper_s: expected a time >= 0 s, got {taper_s!r}")
+    edge = int(round(taper_s * fs_hz))
+    if edge == 0:
+        return force_n.copy()
+    if 2 * edge > n:
+        raise ValueError(f"reference.window.taper_s: {taper_s:g} s at each edge is more than half the "
+                         f"{n / fs_hz:g} s reference; expected taper_s <= {n / fs_hz / 2:g} s")
+    # alpha = 2 * edge / (n - 1): the Tukey window's cosine spans exactly ``edge`` samples at each end
+    return force_n * signal.windows.tukey(n, alpha=min(1.0, 2.0 * edge / max(n - 1, 1)))
 
 
 def window(recording: Recording, start_s: float, duration_s: float | None = None) -> Recording:

@@ -240,7 +240,7 @@ def test_a_window_equals_the_rows_cut_by_hand(tmp_path):
         p.write_text(yaml.safe_dump({**base, "reference": ref}))
         return load_config(p).build_reference(window_samples=10)
 
-    a = reference({"file": str(whole), "window": {"start_s": 12.5, "duration_s": 20.0}})
+    a = reference({"file": str(whole), "window": {"start_s": 12.5, "duration_s": 20.0, "taper_s": 0.0}})
     b = reference({"file": str(cut)})
     np.testing.assert_allclose(a.force_n, b.force_n, rtol=0, atol=1e-9)
     assert a.removed_offset_n == pytest.approx(b.removed_offset_n, abs=1e-9)

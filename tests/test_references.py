@@ -408,3 +408,73 @@ def test_slow_drift_is_present_and_optional():
     with_drift = synthetic("bouncing", seed=3, pace_hz=2.0, noise_n=0.0)
     without = synthetic("bouncing", seed=3, pace_hz=2.0, noise_n=0.0, drift_n=0.0)
     assert slow_rms(with_drift) > 1.5 and slow_rms(without) < 0.5 * slow_rms(with_drift)
+
+
+def _walk_file(tmp_path: Path) -> Path:
+    """60 s of a walk at 200 Hz around an 883.7 N static load (one foot column, as a force plate writes it)."""
+    t = np.arange(12_000) / 200.0
+    f = 883.7 + 150 * np.sin(2 * np.pi * 1.7 * t) + 40 * np.sin(2 * np.pi * 3.4 * t + 0.3)
+    path = tmp_path / "plate.csv"
+    path.write_text("t_s,force_n\n" + "".join(f"{a:.5f},{b:.6f}\n" for a, b in zip(t, f)))
+    return path
+
+
+def test_a_window_reports_the_removed_mean_and_tapers_its_edges(tmp_path: Path, capsys) -> None:
+    import json
+
+    import yaml
+
+    from baselines.optimal import main as optimal_main
+    from ilc_trainer.config import load_config
+
+    plate = _walk_file(tmp_path)
+    # 12.235 s to 18.735 s: both cuts mid-stride near a peak, where an untapered cut steps from 0
+    window = {"start_s": 12.235, "duration_s": 6.5}
+
+    def reference(**extra: float):
+        cfg = tmp_path / "cfg.yaml"
+        cfg.write_text(yaml.safe_dump({"name": "w", "output": {"rerun": "off", "figures": False},
+                                       "reference": {"file": str(plate), "pad_samples": 300,
+                                                     "window": {**window, **extra}}}))
+        return cfg, load_config(cfg).build_reference(window_samples=10)
+
+    _, hard = reference(taper_s=0.0)
+    cfg, ref = reference()  # the default taper, 0.5 s
+    pad, fs = ref.pad_samples, ref.fs_hz
+    body, hard_body = ref.force_n[pad:-pad], hard.force_n[pad:-pad]
+    scale = float(np.max(np.abs(body)))
+    assert abs(hard_body[0]) > 0.5 * scale  # the cut without a taper starts far from 0 ...
+    assert abs(body[0]) <= 1e-12 * scale and abs(body[-1]) <= 1e-12 * scale  # ... the tapered one at 0
+    edge = int(0.5 * fs) + pad
+    interior_step = float(np.max(np.abs(np.diff(ref.force_n[edge:-edge]))))  # the walk's own slew per sample
+    for part, hard_part in ((ref.force_n[:edge + 1], hard.force_n[:edge + 1]),
+                            (ref.force_n[-edge - 1:], hard.force_n[-edge - 1:])):
+        assert float(np.max(np.abs(np.diff(part)))) <= 1.5 * interior_step
+        assert float(np.max(np.abs(np.diff(hard_part)))) > 50 * interior_step
+    np.testing.assert_allclose(body[int(0.5 * fs):-int(0.5 * fs)], hard_body[int(0.5 * fs):-int(0.5 * fs)],
+                               rtol=0, atol=1e-9 * scale)  # inside the tapers, the force is untouched
+    # the removed mean is the window's own, and it is reported in metrics.json and on the console
+    t = np.arange(12_000) / 200.0
+    i0, n = round(12.235 * 200), round(6.5 * 200)
+    f = 883.7 + 150 * np.sin(2 * np.pi * 1.7 * t) + 40 * np.sin(2 * np.pi * 3.4 * t + 0.3)
+    assert ref.removed_offset_n == pytest.approx(float(np.mean(f[i0:i0 + n])), abs=1e-4)
+    out = tmp_path / "run"
+    assert optimal_main(["--config", str(cfg), "--out", str(out), "--no-progress"]) == 0
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["reference"]["removed_mean_n"] == pytest.approx(ref.removed_offset_n, abs=1e-9)
+    assert doc["reference"]["window"]["taper_s"] == 0.5
+    printed = capsys.readouterr().out
+    assert f"its static mean of {ref.removed_offset_n:.1f} N removed" in printed and "tapered over 0.5 s" in printed
+
+
+def test_a_taper_longer_than_half_the_window_is_refused(tmp_path: Path) -> None:
+    import yaml
+
+    from ilc_trainer.config import ConfigError, load_config
+
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text(yaml.safe_dump({"name": "w", "reference": {"file": str(_walk_file(tmp_path)),
+                                                              "window": {"start_s": 1.0, "duration_s": 2.0,
+                                                                         "taper_s": 1.5}}}))
+    with pytest.raises(ConfigError, match=r"reference\.window\.taper_s: 1\.5 s at each edge is more than half"):
+        load_config(cfg).build_reference(window_samples=10)
