@@ -3,7 +3,7 @@
 ::
 
     python -m ilc_trainer export RUN_DIR [--play NN] --out FILE [--format csv|npy|wav] [--ramp-s 0.5]
-        [--rate 48000] [--wav-float] [--overwrite]
+        [--rate 48000] [--resample hold|fir] [--wav-float] [--overwrite]
 
 The drive (the run's ``drive.csv``, or a lab play's) gets raised-cosine fade-in and fade-out ramps
 within its first and last ``ramp_s`` (the reference's zero padding), so the DAQ starts and stops
@@ -17,8 +17,12 @@ previous play's ``measured.json`` when the play was made with it), the
 limits and how many corners were checked, the predicted peaks, the predicted RMSE of the ramped file and
 the file's SHA-256. ``drive.csv`` itself is not changed.
 
-``--rate`` resamples (polyphase FIR; refused where the drive's power would alias, clipped to the bound where
-the filter overshoots it) and the file is checked at that rate, on the model discretised there.
+``--rate`` resamples and the file is checked at that rate, on the model discretised there. ``--resample hold``
+(the default where the rate is an integer multiple of the drive's) repeats each sample: a sample-and-hold,
+exactly what the DAQ's own output does between its samples, so the file plays the drive the loop computed and
+checked, and never exceeds its peak. ``--resample fir`` (the default otherwise) is a polyphase FIR: refused
+where the drive's power would alias, clipped to the bound where the filter overshoots it. The console says
+how many samples were clipped and by how much the filter overshot (one line each).
 ``--format wav`` is 24-bit integer PCM (full scale = the shaker's ``v_limit_v``), ``--wav-float`` 32-bit float.
 Most of a gait drive's power is below 20 Hz, which an AC-coupled generator (a sound card) blocks: export
 warns and says so in the sidecar. Both files are checked before either is written: one that exists needs
@@ -138,8 +142,33 @@ def _ratio(fs_hz: float, rate_hz: float) -> tuple[int, int]:
     return frac.numerator, frac.denominator
 
 
-def resample(drive_v: np.ndarray, fs_hz: float, rate_hz: float) -> tuple[np.ndarray, dict[str, Any]]:
-    """``drive_v`` at ``rate_hz`` (polyphase FIR, :func:`scipy.signal.resample_poly`) and its band check.
+RESAMPLE_METHODS = ("hold", "fir")
+
+
+def resample_method(fs_hz: float, rate_hz: float, method: str | None = None) -> str:
+    """The resampling ``--resample`` asks for, or its default: ``hold`` at an integer multiple of ``fs_hz``, else ``fir``.
+
+    Raises:
+        ExportError: an unknown method, or ``hold`` at a rate that is not an integer multiple of the drive's.
+    """
+    up, down = _ratio(fs_hz, rate_hz) if rate_hz != fs_hz else (1, 1)
+    if method is None:
+        return "hold" if down == 1 else "fir"
+    if method not in RESAMPLE_METHODS:
+        raise ExportError(f"--resample: expected one of {', '.join(RESAMPLE_METHODS)}, got {method!r}")
+    if method == "hold" and down != 1:
+        raise ExportError(f"--resample hold: {rate_hz:g} Hz is not an integer multiple of the drive's {fs_hz:g} Hz "
+                          "(a sample-and-hold repeats each sample a whole number of times); use --resample fir")
+    return method
+
+
+def resample(drive_v: np.ndarray, fs_hz: float, rate_hz: float,
+             method: str = "fir") -> tuple[np.ndarray, dict[str, Any]]:
+    """``drive_v`` at ``rate_hz`` and its band check: ``method`` ``"fir"`` (polyphase FIR,
+    :func:`scipy.signal.resample_poly`) or ``"hold"`` (each sample repeated ``rate_hz / fs_hz`` times).
+
+    A hold is exact: every file sample is a drive sample, as the DAQ's output holds it between its own
+    samples (its zero-order hold), so nothing aliases, overshoots or needs clipping.
 
     Going down, the drive's power above the new Nyquist rate would alias: more than
     :data:`shaker_env.drive_limits.BAND_POWER_TOLERANCE` of it is an :class:`ExportError`. Going up,
@@ -153,7 +182,10 @@ def resample(drive_v: np.ndarray, fs_hz: float, rate_hz: float) -> tuple[np.ndar
     if rate_hz == fs_hz:
         return drive_v, {"rate_hz": fs_hz, "up": 1, "down": 1}
     up, down = _ratio(fs_hz, rate_hz)
-    info: dict[str, Any] = {"rate_hz": rate_hz, "up": up, "down": down, "source_fs_hz": fs_hz}
+    info: dict[str, Any] = {"rate_hz": rate_hz, "up": up, "down": down, "source_fs_hz": fs_hz, "method": method}
+    if method == "hold":
+        resample_method(fs_hz, rate_hz, method)  # refuses a rate that is no integer multiple
+        return np.repeat(np.asarray(drive_v, dtype=float), up), info
     if rate_hz < fs_hz:
         above = power_above(drive_v, fs_hz, rate_hz / 2)
         info["power_above_new_nyquist"] = above
@@ -233,7 +265,7 @@ def _peak(model: Any, drive_v: np.ndarray) -> float:
 
 def export(run_dir: str | Path, out: str | Path, *, play: int | None = None, fmt: str | None = None,
            ramp_s: float = 0.5, rate_hz: float | None = None, wav_float: bool = False,
-           overwrite: bool = False) -> dict[str, Any]:
+           overwrite: bool = False, resample_with: str | None = None) -> dict[str, Any]:
     """Check and write the export; returns the sidecar document. Raises :class:`ExportError`.
 
     Args:
@@ -243,6 +275,7 @@ def export(run_dir: str | Path, out: str | Path, *, play: int | None = None, fmt
         fmt: ``csv``, ``npy`` or ``wav`` (default: ``out``'s suffix; no suffix: csv).
         ramp_s: fade-in/fade-out ramps, s (within the reference's zero padding).
         rate_hz: the file's rate, Hz (default: the drive's); resampled with a band check.
+        resample_with: ``"hold"`` or ``"fir"`` (:func:`resample`; default: :func:`resample_method`'s).
         wav_float: WAV as 32-bit float instead of 24-bit integer PCM.
         overwrite: replace an earlier export (its file and sidecar; nothing export did not write).
     """
@@ -292,7 +325,7 @@ def export(run_dir: str | Path, out: str | Path, *, play: int | None = None, fmt
     if source_peak_v > v_max * (1 + 1e-12):  # the drive itself, before any resampling (which clips)
         raise ExportError(f"{source}: the drive reaches {source_peak_v:.4f} V, beyond {v_max:g} V: not exported")
     rate = float(fs if rate_hz is None else rate_hz)
-    data_v, resampling = resample(faded, fs, rate)
+    data_v, resampling = resample(faded, fs, rate, resample_method(fs, rate, resample_with))
     if rate != fs:
         # The interpolation filter overshoots a drive that sits on the bound (Gibbs): the file is clipped
         # to the bound, and checked as clipped.
@@ -387,6 +420,18 @@ def export(run_dir: str | Path, out: str | Path, *, play: int | None = None, fmt
     return doc
 
 
+def resampling_lines(doc: dict[str, Any]) -> list[str]:
+    """The console's clipping and overshoot lines of an export's sidecar (none where the file is at the drive's rate)."""
+    res = doc.get("resampling") or {}
+    if "clipped_samples" not in res:
+        return []
+    how = f"{res.get('method', 'fir')} resampling {res['source_fs_hz']:g} -> {res['rate_hz']:g} Hz"
+    v_max = doc["limits"]["v_max_v"]
+    return [f"clipping: {res['clipped_samples']} of {doc['n_samples']} samples clipped to +-{v_max:g} V ({how})",
+            f"overshoot: {res['overshoot_v']:.3g} V beyond +-{v_max:g} V before clipping"
+            + (" (a hold repeats the drive's samples: none)" if res.get("method") == "hold" else " (the filter's ringing)")]
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of ``python -m ilc_trainer export``."""
     parser = argparse.ArgumentParser(prog="python -m ilc_trainer export", description=__doc__.splitlines()[0])
@@ -397,6 +442,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ramp-s", type=float, default=0.5, help="fade-in/fade-out ramps, s (within the padding)")
     parser.add_argument("--rate", type=float, default=None, metavar="HZ",
                         help="the file's sampling rate, e.g. 48000 (resampled, with a band check; default: the drive's)")
+    parser.add_argument("--resample", choices=RESAMPLE_METHODS, default=None,
+                        help="with --rate: hold (sample-and-hold, exact; the default at an integer multiple of the "
+                        "drive's rate) or fir (polyphase filter; the default otherwise)")
     parser.add_argument("--wav-float", action="store_true", help="WAV as 32-bit float (default: 24-bit integer PCM)")
     parser.add_argument("--overwrite", action="store_true",
                         help="replace an earlier export's file and sidecar (never a file export did not write)")
@@ -405,7 +453,8 @@ def main(argv: list[str] | None = None) -> int:
     def _main() -> int:
         try:
             doc = export(args.run_dir, args.out, play=args.play, fmt=args.format, ramp_s=args.ramp_s,
-                         rate_hz=args.rate, wav_float=args.wav_float, overwrite=args.overwrite)
+                         rate_hz=args.rate, wav_float=args.wav_float, overwrite=args.overwrite,
+                         resample_with=args.resample)
         except ExportError as exc:
             raise ConfigError(str(exc)) from None
         for warning in doc["warnings"]:
@@ -415,6 +464,8 @@ def main(argv: list[str] | None = None) -> int:
               f"on the model, {100 * doc['robust_peak_displacement_m']:.2f} cm worst ({doc['worst_check']}) of "
               f"{doc['robust_region']['corners_checked']} corners, predicted RMSE {doc['predicted_rmse_n']:.3g} N) "
               f"and {args.out}.json")
+        for line in resampling_lines(doc):
+            print(f"  {line}")
         return 0
 
     return run_cli(_main)

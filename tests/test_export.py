@@ -100,7 +100,7 @@ def test_rate_48k_resamples_and_is_checked_at_that_rate(run_dir, tmp_path) -> No
     faded = fade(np.asarray(read_csv(run_dir / "drive.csv")["voltage_v"]), 200)
     assert samples.size == 48 * faded.size
     volts = samples * doc["wav_full_scale_v"]
-    # every 48th sample is the drive's own sample (the polyphase filter interpolates), to the filter's ripple
+    # every 48th sample is the drive's own sample (held by default; a filter would leave only its ripple)
     np.testing.assert_allclose(volts[::48], faded, atol=0.02 * np.max(np.abs(faded)))
     assert np.max(np.abs(volts)) <= 5.0 and volts[0] == 0.0 and volts[-1] == 0.0
     # the stroke check is on the model at 48 kHz: its displacement is the 1 kHz one to within the interpolation
@@ -209,3 +209,34 @@ def test_a_refit_plays_export_names_the_refit_model(run_dir, tmp_path) -> None:
     (run_dir / "lab" / "play03" / "model.json").unlink()  # a play the loop's check cannot be repeated for
     with pytest.raises(ExportError, match="model.json: missing"):
         export(run_dir, tmp_path / "p3b.csv", play=3, ramp_s=0.2)
+
+
+def test_rate_48k_holds_the_drive_exactly_and_says_what_was_clipped(run_dir, tmp_path, capsys) -> None:
+    from ilc_trainer.export import main
+
+    out = tmp_path / "held.npy"
+    assert main([str(run_dir), "--out", str(out), "--ramp-s", "0.2", "--rate", "48000"]) == 0
+    printed = capsys.readouterr().out
+    side = json.loads((tmp_path / "held.npy.json").read_text())
+    faded = fade(np.asarray(read_csv(run_dir / "drive.csv")["voltage_v"]), 200)
+    held = np.load(out)
+    # a sample-and-hold (the default at an integer multiple): every one of the 48 samples is the drive's, exactly
+    assert held.shape == (48 * faded.size,)
+    assert np.array_equal(held.reshape(-1, 48), np.repeat(faded[:, None], 48, axis=1))
+    assert side["resampling"]["method"] == "hold"
+    assert side["resampling"]["clipped_samples"] == 0 and side["resampling"]["overshoot_v"] == 0.0
+    lines = [ln.strip() for ln in printed.splitlines()]
+    assert "clipping: 0 of {} samples clipped to +-5 V (hold resampling 1000 -> 48000 Hz)".format(held.size) in lines
+    assert any(ln.startswith("overshoot: 0 V beyond +-5 V") for ln in lines)
+    # the filter, asked for, rings around the drive: its console lines give the sidecar's numbers
+    assert main([str(run_dir), "--out", str(tmp_path / "fir.npy"), "--ramp-s", "0.2", "--rate", "48000",
+                 "--resample", "fir"]) == 0
+    printed = capsys.readouterr().out
+    fir = json.loads((tmp_path / "fir.npy.json").read_text())["resampling"]
+    assert fir["method"] == "fir" and not np.array_equal(np.load(tmp_path / "fir.npy").reshape(-1, 48)[:, 1], faded)
+    assert f"clipping: {fir['clipped_samples']} of {held.size} samples" in printed
+    assert f"overshoot: {fir['overshoot_v']:.3g} V beyond" in printed
+    # a hold needs a whole number of file samples per drive sample
+    with pytest.raises(ExportError, match=r"--resample hold: 44100 Hz is not an integer multiple"):
+        export(run_dir, tmp_path / "x.npy", ramp_s=0.2, rate_hz=44100.0, resample_with="hold")
+    assert export(run_dir, tmp_path / "y.npy", ramp_s=0.2, rate_hz=44100.0)["resampling"]["method"] == "fir"
