@@ -66,17 +66,19 @@ def stop_advice(done: list[dict[str, Any]]) -> str:
 
 
 def table(rows: list[dict[str, Any]]) -> str:
-    """The plays as a Markdown table."""
+    """The plays as a Markdown table (``report.md`` and ``lab status``): each play's peak |V| as handed out,
+    its predicted peak displacement and, where the DAQ recorded one, the measured peak displacement."""
     def f(v: Any, spec: str) -> str:
         return "–" if v is None else format(v, spec)
 
-    lines = ["| play | level | model | RMSE (N) | RMSE at 100 % (N) | / model's optimum | r | e | c | OPR (%) | peak x (cm) "
-             "| lag (ms) | predicted peak x (cm) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| play | level | model | peak voltage (V) | RMSE (N) | RMSE at 100 % (N) | / model's optimum | r | e | c "
+             "| OPR (%) | measured peak x (cm) | lag (ms) | predicted peak x (cm) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         px = None if r["peak_displacement_m"] is None else 100 * r["peak_displacement_m"]
         pp = None if r["predicted_peak_displacement_m"] is None else 100 * r["predicted_peak_displacement_m"]
-        lines.append(f"| {r['play']} | {r['level']:.0%} | {r['model']} | {f(r['rmse_n'], '.3f')} | "
+        lines.append(f"| {r['play']} | {r['level']:.0%} | {r['model']} | {f(r.get('peak_voltage_v'), '.3f')} | "
+                     f"{f(r['rmse_n'], '.3f')} | "
                      f"{f(r['rmse_full_level_n'], '.3f')} | {f(r.get('ratio_to_model_optimum'), '.3f')} | {f(r['r'], '.3f')} | {f(r['e'], '.3f')} | {f(r['c'], '.3f')} | "
                      f"{f(r['opr_pct'], '.1f')} | {f(px, '.2f')} | {f(r['lag_ms'], '+.1f')} | {f(pp, '.2f')} |")
     return "\n".join(lines)
@@ -114,13 +116,16 @@ def _plot_rmse(run: LabRun, rows: list[dict[str, Any]]) -> None:
     fig, ax = plt.subplots(figsize=(6.5, 4), constrained_layout=True)  # constrained: no label clipped
     ax.plot([r["play"] for r in done], [r["rmse_full_level_n"] for r in done], "o-", label="measured, scaled to 100 %")
     ax.plot([r["play"] for r in done], [r["rmse_n"] for r in done], "s--", label="measured at the play's level")
-    # The floor: the current model's optimum (and the plant's, when simulated), where the rows carry it.
-    for key, label, style in (("model_optimum_rmse_n", "optimum of the current model", "k-."),
+    # The floor: the model's optimum (and the plant's, when simulated), each play's own where the rows carry it:
+    # the model is refitted play by play, so its optimum moves, and one line at the latest would hide that.
+    for key, label, style in (("model_optimum_rmse_n", "optimum of the play's model", "k-."),
                               ("plant_optimum_rmse_n", "optimum of the plant", "g:")):
         points = [(r["play"], r[key]) for r in done if r.get(key) is not None]
-        if points:
-            latest = points[-1][1]
-            ax.axhline(latest, color=style[0], ls=style[1:], lw=1.2, label=f"{label}: {latest:.3g} N")
+        if len(points) == 1:
+            ax.axhline(points[0][1], color=style[0], ls=style[1:], lw=1.2, label=f"{label}: {points[0][1]:.3g} N")
+        elif points:
+            ax.step([p for p, _ in points], [v for _, v in points], style, where="mid", lw=1.2, marker=".",
+                    label=f"{label} (latest {points[-1][1]:.3g} N)")
     ax.set_xlabel("play number (each measured DAQ recording)")
     ax.xaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_ylabel("RMSE (N)")

@@ -155,8 +155,16 @@ def test_rmse_per_play_draws_the_models_optimum_and_a_whole_x_label(monkeypatch,
     lab_report._plot_rmse(run, rows)
     fig = figs[-1]
     ax = fig.axes[0]
-    (line,) = [ln for ln in ax.get_lines() if ln.get_label().startswith("optimum of the current model")]
+    (line,) = [ln for ln in ax.get_lines() if ln.get_label().startswith("optimum of the play's model")]
     assert np.all(np.asarray(line.get_ydata()) == 12.5)
+    # each play's own optimum (the model is refitted play by play), not only the latest
+    for r, floor in zip(rows, (14.0, 13.0, 12.5)):
+        r["model_optimum_rmse_n"] = floor
+    lab_report._plot_rmse(run, rows)
+    fig = figs[-1]
+    ax = fig.axes[0]
+    (line,) = [ln for ln in ax.get_lines() if ln.get_label().startswith("optimum of the play's model")]
+    assert list(line.get_xdata()) == [1, 2, 3] and list(line.get_ydata()) == [14.0, 13.0, 12.5]
     label = ax.xaxis.label
     assert label.get_text().startswith("play")
     box = label.get_window_extent(fig.renderer_for_test)
