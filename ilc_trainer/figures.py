@@ -20,6 +20,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.ticker import MaxNLocator
 
 from shaker_env.io import atomic_write_png
 from shaker_env.metrics import magnitude_spectra
@@ -139,6 +140,7 @@ def convergence(history: list[dict[str, Any]], path: Path, method: str = "ilc") 
             fit = np.polyfit(its, values, 1)
             ax.plot(its, np.polyval(fit, its), "--", color="k", lw=1, label=f"fit: {slope:+.3g} {unit}")
         ax.set(xlabel="iteration", ylabel=label)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))  # no tick at a half iteration
         ax.grid(alpha=0.3)
         ax.legend()
     if "best_rmse_n" in history[0]:

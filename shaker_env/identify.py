@@ -981,8 +981,13 @@ def plot_frf(frf: FRFEstimate, fit: FitResult, path: str | Path, title: str | No
     ax_p.legend(loc="lower left", fontsize=8)
     ax_c.semilogx(f, frf.coherence, color="tab:green", lw=0.7)
     ax_c.set(ylabel="coherence", xlabel="frequency (Hz)", ylim=(0, 1.05))
+    # the band the fit used: its first bin is the first one at or above f_min_hz (fs / segment apart), and the
+    # bins the drive hardly excites are dropped, so it can be much narrower than the one asked for
+    asked = ("" if (f.min() <= 1.001 * frf.f_min_hz and f.max() >= 0.999 * frf.f_max_hz)
+             else f" (asked {frf.f_min_hz:g}–{frf.f_max_hz:g} Hz)")
     ax_c.set_title(f"Welch/Blackman {frf.segment_samples} samples, {frf.n_averages} averages, "
-                   f"{frf.f_min_hz:g}-{frf.f_max_hz:g} Hz; fit residual {fit.residual:.3g}", fontsize=8, color="0.3")
+                   f"fitted {f.min():.3g}–{f.max():.3g} Hz{asked}; fit residual {fit.residual:.3g}",
+                   fontsize=8, color="0.3")
     for ax in (ax_m, ax_p, ax_c):
         ax.grid(True, which="both", alpha=0.3)
     ax_c.set_xlim(f.min(), f.max())

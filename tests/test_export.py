@@ -226,7 +226,7 @@ def test_rate_48k_holds_the_drive_exactly_and_says_what_was_clipped(run_dir, tmp
     assert side["resampling"]["method"] == "hold"
     assert side["resampling"]["clipped_samples"] == 0 and side["resampling"]["overshoot_v"] == 0.0
     lines = [ln.strip() for ln in printed.splitlines()]
-    assert "clipping: 0 of {} samples clipped to +-5 V (hold resampling 1000 -> 48000 Hz)".format(held.size) in lines
+    assert f"clipping: 0 of {held.size} samples clipped to +-5 V (hold resampling 1000 -> 48000 Hz)" in lines
     assert any(ln.startswith("overshoot: 0 V beyond +-5 V") for ln in lines)
     # the filter, asked for, rings around the drive: its console lines give the sidecar's numbers
     assert main([str(run_dir), "--out", str(tmp_path / "fir.npy"), "--ramp-s", "0.2", "--rate", "48000",

@@ -329,3 +329,22 @@ def test_identify_options_no_test_has_are_one_line(tmp_path, capsys, argv, words
     err = capsys.readouterr().err
     assert words in err and "Traceback" not in err and err.count("\n") == 1, err
     assert not (tmp_path / "o.csv").exists()
+
+
+def test_the_frf_figure_states_the_band_the_fit_used(tmp_path, monkeypatch):
+    import shaker_env.identify as ident
+    from shaker_env.identify import plot_frf
+
+    titles = []
+
+    def keep(path, fig, *args, **kwargs):
+        titles.extend(ax.get_title() for ax in fig.axes)
+
+    monkeypatch.setattr(ident, "atomic_write_png", keep)
+    # 3000-sample segments at 1 kHz: bins 0.333 Hz apart, so the first one fitted is 0.333 Hz, not 0.16 Hz
+    res = identify(record_of(simulate_test(duration_s=60, noise=0.02, seed=2)), segment_samples=3000)
+    lo, hi = res.frf.freqs_hz.min(), res.frf.freqs_hz.max()
+    assert lo > 2 * res.frf.f_min_hz
+    plot_frf(res.frf, res.fit, tmp_path / "frf.png")
+    footer = titles[-1]
+    assert f"fitted {lo:.3g}–{hi:.3g} Hz" in footer and f"(asked {res.frf.f_min_hz:g}–" in footer

@@ -140,6 +140,16 @@ def test_a_plays_time_domain_shows_measured_and_predicted_and_names_the_play(mon
     assert figs[-1].axes[0].get_title().startswith("optimal:")
 
 
+def test_convergence_ticks_whole_iterations(monkeypatch, tmp_path) -> None:
+    figs = _captured(monkeypatch)
+    history = [{"iteration": k, "rmse_n": 20.0 / k, "opr_pct": 50.0 + k} for k in (1, 2, 3)]
+    figures.convergence(history, tmp_path / "c.png")
+    for ax in figs[-1].axes:
+        lo, hi = ax.get_xlim()
+        ticks = [t for t in ax.get_xticks() if lo <= t <= hi]
+        assert len(ticks) >= 2 and all(float(t).is_integer() for t in ticks), ticks
+
+
 def test_rmse_per_play_draws_the_models_optimum_and_a_whole_x_label(monkeypatch, runs, tmp_path) -> None:
     import shutil
 
