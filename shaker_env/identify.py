@@ -29,7 +29,11 @@ Method
    (see below). Starting values come from a linear (Levy / Sanathanan-Koerner) fit of
    the third-order denominator to the data. Standard errors come from the Jacobian at the solution
    and the residual variance, inflated by the Blackman window's bin-correlation factor
-   ``N sum(w^4) / (sum(w^2))^2`` (about 2.35) because neighbouring Welch bins are not independent.
+   ``N sum(w^4) / (sum(w^2))^2`` (about 2.35) because neighbouring Welch bins are not independent,
+   and widened (never narrowed) to a Newey-West estimate from the residual's own correlation across
+   bins (:func:`_hac_covariance`): a misfit Eq. (1) cannot remove leaves a smooth residual, and the
+   textbook error then understates how far the fit can be off. ``tests/test_identify.py`` checks the
+   reported 1-sigma against the spread of 20 seeded 2048 Hz tests.
 3. :func:`identify` also checks the test against the fitted *linear* model in the time domain and
    warns (:class:`DistortionWarning`) about stroke exceedance, end-stop impacts, low coherence, an
    unexcited band and an unexpected delay. With impacts the fit is H1's best linear approximation:
@@ -560,7 +564,12 @@ def fit_params(
     chi2 = 2.0 * res.cost / dof
     jac = res.jac
     try:
-        cov = np.linalg.inv(jac.T @ jac) * chi2 * frf.bin_correlation
+        bread = np.linalg.inv(jac.T @ jac)
+        cov = bread * chi2 * frf.bin_correlation
+        # widened (never narrowed) to the residual's own correlation across bins: see _hac_covariance
+        hac = _hac_covariance(jac, res.fun, bread, n_bins=f.size)
+        scale = np.sqrt(np.maximum(1.0, np.diag(hac) / np.where(np.diag(cov) > 0, np.diag(cov), np.inf)))
+        cov = cov * np.outer(scale, scale)
     except np.linalg.LinAlgError:
         cov = np.full((n_par, n_par), np.nan)
     sd = np.sqrt(np.clip(np.diag(cov), 0, None))
@@ -576,6 +585,36 @@ def fit_params(
                      delay_samples=delay, delay_fitted=fit_delay, residual=residual,
                      reduced_chi2=float(chi2), n_bins=int(f.size), nfev=nfev, success=bool(res.success),
                      message=str(res.message), initial=initial)
+
+
+def hac_lag_bins(n_bins: int) -> int:
+    """Bins over which :func:`_hac_covariance` sums the residual's correlation: the Blackman window's own
+    (about 3 bins either side) and, on a long FRF, ``n_bins ** (1/3)`` (the usual rate for a kernel estimate)."""
+    return max(8, math.ceil(n_bins ** (1.0 / 3.0)))
+
+
+def _hac_covariance(jac: np.ndarray, residual: np.ndarray, bread: np.ndarray, n_bins: int) -> np.ndarray:
+    """The fit's covariance allowing for correlated residuals (Newey-West, Bartlett kernel, over frequency).
+
+    The textbook covariance ``(J^T J)^-1 chi2`` assumes independent residuals; the window's leakage makes
+    neighbouring bins correlated (the fixed factor ``N sum(w^4) / (sum(w^2))^2`` accounts for that alone),
+    and a misfit Eq. (1) cannot remove (a flexible base, a distorting amplifier, a drifting sensor) leaves a
+    smooth residual correlated over many bins: then the parameters vary from test to test far more than
+    that formula says. The sandwich ``B M B`` with ``B = (J^T J)^-1`` and ``M = sum_k w_k sum_i g_i g_{i+k}^T``
+    (``g_i = J_i r_i``, the magnitude and the phase rows each a series over frequency, ``w_k = 1 - k / (L + 1)``
+    up to ``L = hac_lag_bins(n)``) estimates the variance from the residual's own correlation, so it is
+    about the textbook one where the residual is the H1 estimate's random error, and wider where it is not.
+    """
+    half = residual.size // 2  # the magnitude rows, then the phase rows (fit_params' residuals)
+    lag = min(hac_lag_bins(n_bins), max(half - 1, 0))
+    meat = np.zeros((jac.shape[1], jac.shape[1]))
+    for part in (slice(0, half), slice(half, residual.size)):
+        g = jac[part] * residual[part][:, None]
+        meat += g.T @ g
+        for k in range(1, lag + 1):
+            c = g[k:].T @ g[:-k]
+            meat += (1.0 - k / (lag + 1.0)) * (c + c.T)
+    return bread @ meat @ bread
 
 
 @dataclass

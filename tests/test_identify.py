@@ -348,3 +348,49 @@ def test_the_frf_figure_states_the_band_the_fit_used(tmp_path, monkeypatch):
     plot_frf(res.frf, res.fit, tmp_path / "frf.png")
     footer = titles[-1]
     assert f"fitted {lo:.3g}–{hi:.3g} Hz" in footer and f"(asked {res.frf.f_min_hz:g}–" in footer
+
+
+def _fits_at_2048_hz(params=PAPER, base=None, seeds=range(20), duration_s=20.0, segment=8192,
+                     names=("k_a_n_per_v", "epsilon_rad_s")):
+    """Fitted values and reported 1-sigma of ``names`` from seeded white-noise tests at 2048 Hz."""
+    fs = 2048.0
+    out = {k: ([], []) for k in names}
+    for seed in seeds:
+        if base is None:
+            test = simulate_test(params, duration_s=duration_s, noise=0.02, seed=seed, fs_hz=fs)
+            force = params.moving_mass_kg * test["acceleration_m_s2"]
+            volts = test["voltage_v"]
+        else:
+            rng = np.random.default_rng(seed)
+            volts = rng.uniform(-5.0, 5.0, int(duration_s * fs))
+            clean = ShakerModel(params, fs_hz=fs, base=base).simulate(volts).force_n
+            force = np.concatenate([[0.0], clean[:-1]]) + 0.02 * clean.std() * rng.standard_normal(volts.size)
+        record = ShakerTestRecord(t_s=np.arange(volts.size) / fs, voltage_v=volts, force_n=force, fs_hz=fs)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DistortionWarning)
+            res = identify(record, segment_samples=segment)
+        for k, (values, sigmas) in out.items():
+            values.append(getattr(res.params, k))
+            sigmas.append(res.fit.std_errors[k])
+    return {k: (np.array(v), np.array(s)) for k, (v, s) in out.items()}
+
+
+def test_the_reported_sigma_covers_the_spread_of_20_seeded_tests_at_2048_hz():
+    for name, (values, sigmas) in _fits_at_2048_hz().items():
+        spread, sigma = float(np.std(values, ddof=1)), float(np.median(sigmas))
+        # within 2 x the reported 1-sigma, and not so wide it says nothing (20 draws: the spread is known to ~16 %)
+        assert spread <= 2.0 * sigma, (name, spread, sigma)
+        assert sigma <= 2.5 * spread, (name, spread, sigma)
+
+
+def test_the_sigma_widens_where_eq1_cannot_explain_the_test():
+    from shaker_env.model import BaseMode
+
+    # A shaker on a flexible floor (an 8 Hz mode): Eq. (1) misfits smoothly over many bins. The textbook
+    # 1-sigma, scaled only by the window's bin correlation, put xi_A's actual error at 1.8 sigma over these
+    # 8 tests; with the residual's own correlation (Newey-West) at 1.1 sigma.
+    fits = _fits_at_2048_hz(base=BaseMode(mass_kg=300.0, freq_hz=8.0, damping_ratio=0.02), seeds=range(8),
+                            duration_s=10.0, segment=4096, names=("xi_a",))
+    values, sigmas = fits["xi_a"]
+    error = float(np.sqrt(np.mean((values - PAPER.xi_a) ** 2)))
+    assert error <= 1.5 * float(np.median(sigmas)), (error, np.median(sigmas))
