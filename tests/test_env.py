@@ -8,6 +8,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
+from tolerances import FLOAT32_ROUNDING
 
 import shaker_env
 from shaker_env import references
@@ -128,10 +129,10 @@ def test_drive_is_clipped_to_the_shakers_voltage_limit():
     env.reset(seed=0)
     for a, expected_v in [(0.5, 1.85), (1.0, 2.0), (-7.0, -2.0), (-0.25, -0.925)]:
         *_, info = env.step(np.array([a], dtype=np.float32))
-        assert info["voltage_v"] == pytest.approx(expected_v, rel=1e-6)
+        assert info["voltage_v"] == pytest.approx(expected_v, rel=FLOAT32_ROUNDING)  # a float32 action x v_max
     # the observation's drive entries are the applied voltages / v_max
     drive_obs = env.step(np.array([0.0], dtype=np.float32))[0][10:20]
-    np.testing.assert_allclose(drive_obs[-5:-1], np.array([1.85, 2.0, -2.0, -0.925]) / 3.7, rtol=1e-6)
+    np.testing.assert_allclose(drive_obs[-5:-1], np.array([1.85, 2.0, -2.0, -0.925]) / 3.7, rtol=FLOAT32_ROUNDING)
 
 
 # -- episode ends ---------------------------------------------------------------------------------
@@ -266,7 +267,7 @@ def test_reset_options_override_reference_and_offset_for_one_episode():
     given = Reference(np.concatenate([np.zeros(5), other, np.zeros(5)]), FS_HZ, 5)
     obs, info = env.reset(options={"reference": given})
     assert info == {"offset_n": 1.0, "n_samples": 70}  # a Reference is used as given, default offset
-    np.testing.assert_allclose(obs[:m], (given.force_n[:m] + 1.0) / 400.0, rtol=1e-6)
+    np.testing.assert_allclose(obs[:m], (given.force_n[:m] + 1.0) / 400.0, rtol=FLOAT32_ROUNDING)
 
     _, info = env.reset()
     assert info == {"offset_n": 1.0, "n_samples": 100 + 2 * m}  # the override lasted one episode
@@ -348,8 +349,14 @@ def assert_same_step(a, b, t):
         assert x.shape == y.shape and x.dtype == y.dtype, (t, name)
         if x.dtype == bool:
             np.testing.assert_array_equal(x, y, err_msg=f"step {t}: {name}")
+        elif x.dtype == np.float32:
+            # two float64 paths a few ulps apart may round to neighbouring float32s: one float32 ulp, relative
+            # and at the observation's own scale (order 1: forces / force_scale_n, volts / v_max)
+            np.testing.assert_allclose(x, y, rtol=FLOAT32_ROUNDING, atol=FLOAT32_ROUNDING, err_msg=f"step {t}: {name}")
         else:
-            np.testing.assert_allclose(x, y, rtol=1e-6, atol=1e-6, err_msg=f"step {t}: {name}")
+            # float64 rewards from the two envs' forces, compared as the info's forces below (not a conditioning
+            # bound: the end stops make the step nonlinear; 1e-12 apart here)
+            np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-9, err_msg=f"step {t}: {name}")
     assert sorted(a[4]) == sorted(b[4]), t
     for key in a[4]:
         x, y = a[4][key], b[4][key]
@@ -410,7 +417,7 @@ def test_vector_env_reset_options_and_errors():
     np.testing.assert_array_equal(info["n_samples"], [80, 90, 100])
     np.testing.assert_array_equal(info["offset_n"], [1.0, 2.0, 3.0])
     for j in range(3):
-        np.testing.assert_allclose(obs[j, :m], (references.pad(other[j], m)[:m] + j + 1) / 400, rtol=1e-6)
+        np.testing.assert_allclose(obs[j, :m], (references.pad(other[j], m)[:m] + j + 1) / 400, rtol=FLOAT32_ROUNDING)
     # a partial reset (gymnasium's reset_mask) leaves the others untouched
     vec.step(np.full((3, 1), 0.5, dtype=np.float32))
     before = np.array(vec.reset(options={"reset_mask": np.array([False, True, False])})[0])

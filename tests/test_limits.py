@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from tolerances import continuation_tolerance
 
 from shaker_env.limits import (
     StrokeError,
@@ -39,8 +40,11 @@ def test_runout_is_the_continuation_of_the_drive_under_zero_volts(model):
     drive = kick_at_the_end()
     sim, tail = simulate_with_runout(model, drive, runout_s=1.5)
     whole = model.simulate(np.concatenate([drive, np.zeros(1500)]))
-    np.testing.assert_allclose(tail.force_n, whole.force_n[drive.size:], rtol=1e-6, atol=1e-6)
-    np.testing.assert_allclose(tail.displacement_m, whole.displacement_m[drive.size:], atol=1e-10)
+    rest = np.zeros(1500)
+    np.testing.assert_allclose(tail.force_n, whole.force_n[drive.size:], rtol=0,
+                               atol=continuation_tolerance(model, drive, rest))
+    np.testing.assert_allclose(tail.displacement_m, whole.displacement_m[drive.size:], rtol=0,
+                               atol=continuation_tolerance(model, drive, rest, "displacement"))
     np.testing.assert_allclose(tail.start_state, sim.final_state)
     summary = tail.summary()
     assert summary["runout_s"] == 1.5
@@ -69,8 +73,10 @@ def test_a_drive_whose_runout_leaves_the_stroke_is_scaled_into_it(model):
     played = model.simulate(np.concatenate([safe.drive_v, np.zeros(3000)]))
     peak = np.max(np.abs(played.displacement_m))
     assert peak <= 0.999 * stroke
-    assert peak == pytest.approx(0.999 * 0.999 * stroke, rel=1e-6)
-    assert safe.peak_displacement_m == pytest.approx(peak, rel=1e-6)
+    # the scale came from the run-out path's peak, ``played`` is the whole-signal path: they differ by its bound
+    tol_m = continuation_tolerance(model, safe.drive_v, np.zeros(3000), "displacement")
+    assert peak == pytest.approx(0.999 * 0.999 * stroke, abs=tol_m)
+    assert safe.peak_displacement_m == pytest.approx(peak, abs=tol_m)
 
 
 def test_voltage_is_clipped_to_v_max_and_never_above_the_amplifier(model):

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tolerances import continuation_tolerance
 
 from ilc_trainer.outputs import RunResult, write_run
 from ilc_trainer.report import ReportError, band_check, write_comparison_report, write_report
@@ -111,10 +112,14 @@ def test_metrics_say_what_stopping_the_drive_does(tmp_path: Path) -> None:
                        force_n=safe.sim.force_n, displacement_m=safe.sim.displacement_m,
                        history=[{"iteration": 0, "rmse_n": 1.0, "opr_pct": 0.0}], runout=safe.runout)
     doc = write_run(result, {"tolerance_n": 10.0}, tmp_path, figures=False)
-    played = model.simulate(np.concatenate([safe.drive_v, np.zeros(3000)]))
-    assert doc["peak_displacement_m"] == pytest.approx(np.max(np.abs(played.displacement_m)), rel=1e-6)
+    rest = np.zeros(3000)
+    played = model.simulate(np.concatenate([safe.drive_v, rest]))
+    # metrics.json's run-out continues from the drive's final state; ``played`` is the whole-signal path
+    assert doc["peak_displacement_m"] == pytest.approx(
+        np.max(np.abs(played.displacement_m)), abs=continuation_tolerance(model, safe.drive_v, rest, "displacement"))
     assert doc["peak_displacement_m"] > 2 * np.max(np.abs(safe.sim.displacement_m))
-    assert doc["runout_peak_force_n"] == pytest.approx(np.max(np.abs(played.force_n[drive.size:])), rel=1e-6)
+    assert doc["runout_peak_force_n"] == pytest.approx(np.max(np.abs(played.force_n[drive.size:])),
+                                                       abs=continuation_tolerance(model, safe.drive_v, rest))
     assert doc["end_displacement_m"] == pytest.approx(played.displacement_m[drive.size - 1])
     assert doc["runout_s"] == pytest.approx(2.0, abs=0.01)
     assert json.loads((tmp_path / "metrics.json").read_text())["runout_peak_force_n"] == doc["runout_peak_force_n"]

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from tolerances import continuation_tolerance
 
 from baselines import sb3
 from ilc_trainer.config import ConfigError, load_config
@@ -75,12 +76,16 @@ def test_smoke_drive_honours_limits_and_metrics_match_it(smoke: dict) -> None:
     assert (doc["drive_scale"] == 1.0) == (doc["stroke_fix"] == "none") == (not doc["stroke_violated"])
     # report only: what stopping the agent's drive does, from the drive itself followed by 0 V
     n = result.drive_v.size
-    played = ShakerModel(cfg.shaker_params(), fs_hz=cfg.reference.fs_hz).simulate(
-        np.concatenate([result.drive_v, np.zeros(round(doc["runout_s"] * cfg.reference.fs_hz))]))
+    model = ShakerModel(cfg.shaker_params(), fs_hz=cfg.reference.fs_hz)
+    rest = np.zeros(round(doc["runout_s"] * cfg.reference.fs_hz))
+    played = model.simulate(np.concatenate([result.drive_v, rest]))
     assert np.max(np.abs(played.displacement_m)) <= cfg.shaker_params().stroke_m
-    assert doc["runout_peak_force_n"] == pytest.approx(np.max(np.abs(played.force_n[n:])), rel=1e-6, abs=1e-9)
+    # metrics.json's run-out continues from the drive's final state; ``played`` is the whole-signal path
+    assert doc["runout_peak_force_n"] == pytest.approx(np.max(np.abs(played.force_n[n:])),
+                                                       abs=continuation_tolerance(model, result.drive_v, rest))
     assert doc["end_displacement_m"] == pytest.approx(played.displacement_m[n - 1], abs=1e-12)
-    assert doc["peak_displacement_m"] == pytest.approx(np.max(np.abs(played.displacement_m)), rel=1e-6)
+    assert doc["peak_displacement_m"] == pytest.approx(
+        np.max(np.abs(played.displacement_m)), abs=continuation_tolerance(model, result.drive_v, rest, "displacement"))
 
 
 def test_saved_model_is_the_evaluated_one(smoke: dict) -> None:
