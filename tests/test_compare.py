@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import yaml
 from conftest import load_script
+from tolerances import CSV_ROUNDING
 
 from baselines import comparison, registry
 from ilc_trainer.outputs import read_run
@@ -18,8 +19,6 @@ from ilc_trainer.outputs import read_run
 ROOT = Path(__file__).resolve().parents[1]
 #: The paper's text sits beside the repository (``../shared/paper/``), not in it (its licence is not ours).
 PAPER = ROOT.parent / "shared" / "paper"
-#: the relative rounding of comparison.csv's numbers (9 significant digits, comparison._fmt)
-CSV_ROUNDING = 0.5 * 10.0 ** (1 - 9)
 
 
 def _load_script():

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tolerances import qp_prediction_tolerance
 
 from ilc_trainer.config import ConfigError, load_config
 from shaker_env.drive_limits import (
@@ -63,7 +64,8 @@ def test_the_optimum_keeps_the_limits_and_pays_for_them(model, harsh, limits) ->
     assert np.max(np.abs(sol.drive_v)) <= model.params.v_limit_v + 1e-12
     assert sol.rmse_n > free.rmse_n  # a smaller feasible set: never better
     # the QP's own prediction is the model's response to the drive (the basis did not break the dynamics)
-    np.testing.assert_allclose(model.simulate(sol.qp_drive_v).force_n, sol.qp_force_n, atol=1e-6)
+    np.testing.assert_allclose(model.simulate(sol.qp_drive_v).force_n, sol.qp_force_n, rtol=0,
+                               atol=qp_prediction_tolerance(model, sol.certificate, sol.qp_drive_v))
 
 
 def test_a_slew_binding_optimum_sits_on_the_limit(model, harsh) -> None:

@@ -30,6 +30,7 @@ def test_spectrum_amplitude_of_a_sine():
     t = np.arange(20000) / fs
     spec = magnitude_spectra(50 * np.sin(2 * np.pi * 2 * t), np.zeros_like(t), fs)
     k = np.argmax(spec["reference_n"])
+    # an analytic value: a whole number of periods puts the sine on one bin (1e-6 is no conditioning claim)
     assert spec["freqs_hz"][k] == pytest.approx(2.0) and spec["reference_n"][k] == pytest.approx(50.0, rel=1e-6)
 
 

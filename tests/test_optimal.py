@@ -3,7 +3,15 @@
 import numpy as np
 import pytest
 from scipy import linalg, optimize, signal
-from tolerances import handed_out_tolerance_n2, qp_objective_tolerance_n2, roundoff
+from tolerances import (
+    CSV_ROUNDING,
+    csv_drive_tolerance,
+    handed_out_tolerance_n2,
+    qp_objective_tolerance_n2,
+    qp_prediction_tolerance,
+    roundoff,
+    simulation_tolerance,
+)
 
 from baselines.optimal import solve_optimal
 from baselines.twr import twr_solve
@@ -39,8 +47,10 @@ def demanding(model):
 def test_qp_states_are_the_models_simulation(model, demanding):
     _, sol = demanding
     sim = model.simulate(sol.qp_drive_v)
-    np.testing.assert_allclose(sim.force_n, sol.qp_force_n, atol=1e-6)
-    np.testing.assert_allclose(sim.displacement_m, sol.qp_displacement_m, atol=1e-9)
+    np.testing.assert_allclose(sim.force_n, sol.qp_force_n, rtol=0,
+                               atol=qp_prediction_tolerance(model, sol.certificate, sol.qp_drive_v))
+    np.testing.assert_allclose(sim.displacement_m, sol.qp_displacement_m, rtol=0,
+                               atol=qp_prediction_tolerance(model, sol.certificate, sol.qp_drive_v, "displacement"))
     handed = model.simulate(sol.drive_v)
     np.testing.assert_array_equal(handed.force_n, sol.force_n)
     np.testing.assert_array_equal(handed.displacement_m, sol.displacement_m)
@@ -276,7 +286,10 @@ def test_cli_writes_a_run_directory_with_the_certificate(config_file, tmp_path, 
     # the written files are the re-simulation of the written drive against the written reference
     model = load_config(config_file).build_model()
     sim = model.simulate(drive["voltage_v"])
-    np.testing.assert_allclose(force["simulated_n"], sim.force_n, rtol=1e-6, atol=1e-4)
+    # both rounded to 9 digits (the force itself, and the drive it came from); two simulations' roundoff
+    tol_n = csv_drive_tolerance(model, drive["voltage_v"]) + 2 * simulation_tolerance(
+        model, np.max(np.abs(drive["voltage_v"])), np.max(np.abs(sim.force_n)))
+    np.testing.assert_allclose(force["simulated_n"], sim.force_n, rtol=CSV_ROUNDING, atol=tol_n)
     rmse = np.sqrt(np.mean((force["reference_n"] - force["simulated_n"]) ** 2))
     assert doc["rmse_n"] == pytest.approx(rmse, rel=1e-5)
     # what stopping the drive file does: nothing (it ends at rest), as the written drive confirms

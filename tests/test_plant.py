@@ -4,6 +4,14 @@ import dataclasses
 
 import numpy as np
 import pytest
+from tolerances import (
+    continuation_tolerance,
+    impulse_l1,
+    modal_tolerance,
+    path_tolerance,
+    qp_prediction_tolerance,
+    simulation_tolerance,
+)
 
 from shaker_env.model import BaseMode, ShakerModel
 from shaker_env.params import ShakerParams, read_uncertainty
@@ -34,11 +42,15 @@ def test_zero_mismatch_noise_free_plant_reproduces_the_model_exactly():
 def test_latency_delays_the_response_by_whole_and_fractional_samples():
     base = ShakerModel(ShakerParams()).simulate(DRIVE).force_n
     late = ShakerModel(ShakerParams(latency_s=0.004)).simulate(DRIVE).force_n
-    np.testing.assert_allclose(late[4:], base[:-4], atol=1e-9)
+    # a whole-sample delay feeds the same filter the same samples after zeros: the same arithmetic, exactly
+    np.testing.assert_array_equal(late[4:], base[:-4])
     assert np.all(late[:4] == 0)
-    half = ShakerModel(ShakerParams(latency_s=0.0025)).simulate(DRIVE).force_n
-    # linear interpolation between the 2- and 3-sample delays
-    np.testing.assert_allclose(half[3:], 0.5 * (base[1:-2] + base[:-3]), atol=1e-9)
+    halfway = ShakerModel(ShakerParams(latency_s=0.0025))
+    half = halfway.simulate(DRIVE).force_n
+    # linear interpolation between the 2- and 3-sample delays: two filterings, each within its roundoff bound
+    peak_v, peak_n = np.max(np.abs(DRIVE)), np.max(np.abs(base))
+    tol_n = simulation_tolerance(halfway, peak_v, peak_n) + simulation_tolerance(ShakerModel(), peak_v, peak_n)
+    np.testing.assert_allclose(half[3:], 0.5 * (base[1:-2] + base[:-3]), rtol=0, atol=tol_n)
 
 
 @pytest.mark.parametrize("base", [None, BaseMode()])
@@ -49,10 +61,15 @@ def test_stepping_and_splitting_agree_with_the_whole_signal_path(base):
     for v in DRIVE:
         state, f, _ = model.step(state, v)
         forces.append(f)
-    np.testing.assert_allclose(forces, whole.force_n, atol=1e-8)
+    # the state-space step is the exact side: the whole-signal path's roundoff bound (direct or modal form)
+    peak_v = np.max(np.abs(DRIVE))
+    np.testing.assert_allclose(forces, whole.force_n, rtol=0,
+                               atol=path_tolerance(model, peak_v, np.max(np.abs(whole.force_n))))
     first = model.simulate(DRIVE[:1200])
     second = model.simulate(DRIVE[1200:], initial_state=first.final_state)
-    np.testing.assert_allclose(np.concatenate([first.force_n, second.force_n]), whole.force_n, atol=1e-7)
+    split_tol_n = (2 * modal_tolerance(model, peak_v) if base is not None
+                   else continuation_tolerance(model, DRIVE[:1200], DRIVE[1200:]))
+    np.testing.assert_allclose(np.concatenate([first.force_n, second.force_n]), whole.force_n, rtol=0, atol=split_tol_n)
 
 
 def test_footbridge_base_matches_the_hand_derived_steady_state():
@@ -94,6 +111,7 @@ def test_mismatched_plant_differs_as_its_parameters_predict():
             assert abs(getattr(plant.params, name) / getattr(nominal, name) - 1) <= 0.10 + 1e-12
     expected = ShakerModel(plant.params).simulate(DRIVE).force_n
     meas = plant.play(DRIVE)
+    # the same filter over the same first samples (the run-out's zeros come after): exact (the atol is no conditioning claim)
     np.testing.assert_allclose(meas.force_n[:DRIVE.size], expected, atol=1e-9)
     drawn = perturb_params(nominal, 10, 3)
     assert plant.params.k_a_n_per_v == pytest.approx(drawn.k_a_n_per_v * 1.05)
@@ -157,7 +175,10 @@ def test_qp_predicts_what_the_system_does(kw):
     model = ShakerModel(ShakerParams(**kw), base=base)
     sol = solve_optimal(model, ref)
     sim = model.simulate(sol.drive_v)
-    np.testing.assert_allclose(sol.qp_force_n, sim.force_n, atol=1e-4)
+    # the QP's states to its residual, and what making the handed-out drive (clip, scale) changed in its force
+    tol_n = (qp_prediction_tolerance(model, sol.certificate, sol.qp_drive_v)
+             + impulse_l1(*model.transfer_function()) * np.max(np.abs(sol.drive_v - sol.qp_drive_v)))
+    np.testing.assert_allclose(sol.qp_force_n, sim.force_n, rtol=0, atol=tol_n)
     assert np.max(np.abs(sim.displacement_m)) <= model.params.stroke_m
     # ends at rest through the delay line; on a bridge the shaker's own states (the bridge rings on by itself)
     end = sim.final_state[model.rest_mask] / model.state_scales[model.rest_mask]
@@ -179,7 +200,8 @@ def test_qp_offsets_correct_from_a_measured_state():
                    displacement_offset_m=meas.displacement_m, drive_weight_n2_per_v2=1.0)
     dv = sol.correction_v
     lin = model.simulate(dv)
-    np.testing.assert_allclose(sol.force_n, meas.force_n + lin.force_n, atol=1e-4)
+    np.testing.assert_allclose(sol.force_n, meas.force_n + lin.force_n, rtol=0,
+                               atol=qp_prediction_tolerance(model, sol.certificate, dv))
     assert np.max(np.abs(v0 + dv)) <= 5.0 + 1e-6
     assert np.max(np.abs(sol.displacement_m)) <= 0.07 + 1e-7
     before = np.sqrt(np.mean((meas.force_n - ref) ** 2))
@@ -218,8 +240,11 @@ def test_env_and_vector_env_step_the_plant():
     actions = np.clip(np.sin(np.arange(300) / 15.0), -1, 1)
     infos = [env.step(np.array([a], dtype=np.float32))[4] for a in actions]
     v_max = 3.7  # ShakerForce-v0's action scale
-    expected = ShakerModel(plant.params, stroke_mode="ignore").simulate(actions * v_max).force_n
+    whole = ShakerModel(plant.params, stroke_mode="ignore")
+    expected = whole.simulate(actions.astype(np.float32).astype(float) * v_max).force_n  # the env got float32
     got = np.array([i["force_n"] for i in infos])
-    np.testing.assert_allclose(got, expected, atol=1e-6)
+    # the env steps the state space (the exact side): the whole-signal path within its roundoff bound
+    np.testing.assert_allclose(got, expected, rtol=0,
+                               atol=simulation_tolerance(whole, v_max, np.max(np.abs(expected))))
     nominal = ShakerModel(ShakerParams(), stroke_mode="ignore").simulate(actions * v_max).force_n
     assert np.max(np.abs(got - nominal)) > 1.0

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import pytest
 import rerun as rr
+from tolerances import EPS, simulation_tolerance
 
 from ilc_trainer import rerun_log as rl
 from ilc_trainer.rerun_log import RerunLogError, RerunLogger
@@ -124,7 +125,12 @@ def test_iteration_scalars_read_back(recorded: Path, iterations: list[dict[str, 
     _, rmse = scalar_series(rows[f"/{rl.RMSE_PATH}"], "iteration")
     _, best = scalar_series(rows[f"/{rl.BEST_RMSE_PATH}"], "iteration")
     np.testing.assert_allclose(best, np.minimum.accumulate(rmse))
-    np.testing.assert_allclose(np.array(rmse[1:]) / np.array(rmse[:-1]), 0.5, rtol=1e-6)
+    # the error halves by linearity; each RMSE carries both simulations' roundoff, which the ratio divides by it
+    model = ShakerModel(fs_hz=FS_HZ, stroke_mode="ignore")
+    sim_n = 2 * simulation_tolerance(model, 1.5, np.max(np.abs(iterations[0]["reference_n"])))
+    rmse = np.array(rmse)
+    ratio = rmse[1:] / rmse[:-1]
+    assert np.all(np.abs(ratio - 0.5) <= 0.5 * (sim_n / rmse[1:] + sim_n / rmse[:-1]) + 4 * EPS), ratio
 
 
 def test_only_our_timelines(recorded: Path) -> None:

@@ -10,6 +10,14 @@ import pytest
 import torch
 import yaml
 from scipy import signal
+from tolerances import (
+    CSV_ROUNDING,
+    FLOAT32_ROUNDING,
+    continuation_tolerance,
+    csv_drive_tolerance,
+    csv_metric_tolerances,
+    simulation_tolerance,
+)
 
 from ilc_trainer import algorithm, checkpoint, cli
 from ilc_trainer.algorithm import RefineState, brake_window, refine, rollout
@@ -68,8 +76,8 @@ def test_training_pairs_are_the_observations_of_the_simulated_buffer() -> None:
     assert x.shape == (600, spec.size) and x.dtype == np.float32
     np.testing.assert_array_equal(y, volts)
     i = 100  # future window: F[i], F[i+4], ...; past drive: V[i-37], ..., V[i-1]
-    np.testing.assert_allclose(x[i, :10], force[i:i + 40:4] / spec.force_scale_n, rtol=1e-6)
-    np.testing.assert_allclose(x[i, 10:20], volts[i - 37:i:4] / 5.0, rtol=1e-6)
+    np.testing.assert_allclose(x[i, :10], force[i:i + 40:4] / spec.force_scale_n, rtol=FLOAT32_ROUNDING)
+    np.testing.assert_allclose(x[i, 10:20], volts[i - 37:i:4] / 5.0, rtol=FLOAT32_ROUNDING)
 
 
 def test_rprop_fits_a_linear_map_and_stops_at_the_goal() -> None:
@@ -226,11 +234,17 @@ def test_handed_out_drive_respects_the_voltage_and_the_stroke(ci_run: tuple) -> 
     out, doc = ci_run
     cfg = load_config(CI)
     drive = _csv(out / "drive.csv")
-    sim = cfg.build_model().simulate(drive["voltage_v"])
+    model = cfg.build_model()
+    rest = np.zeros(round(doc["runout_s"] * model.fs_hz))
+    sim = model.simulate(np.concatenate([drive["voltage_v"], rest]))  # metrics.json's peak covers the run-out
     assert np.max(np.abs(drive["voltage_v"])) <= cfg.ilc.v_max + 1e-9
     assert np.max(np.abs(sim.displacement_m)) <= cfg.shaker_params().stroke_m
-    assert doc["peak_displacement_m"] == pytest.approx(np.max(np.abs(sim.displacement_m)), rel=1e-6)
-    np.testing.assert_allclose(np.diff(drive["t_s"]), 1e-3, rtol=1e-6)
+    # the run's drive before drive.csv rounded it, and its run-out continued from the final state
+    tol_m = (csv_drive_tolerance(model, drive["voltage_v"], "displacement")
+             + continuation_tolerance(model, drive["voltage_v"], rest, "displacement"))
+    assert doc["peak_displacement_m"] == pytest.approx(np.max(np.abs(sim.displacement_m)), abs=tol_m)
+    # each time rounded to 9 digits, so a difference by twice that of the largest
+    np.testing.assert_allclose(np.diff(drive["t_s"]), 1e-3, rtol=0, atol=2 * CSV_ROUNDING * drive["t_s"][-1])
 
 
 def test_handed_out_drive_is_safe_to_stop(ci_run: tuple) -> None:
@@ -261,12 +275,17 @@ def test_metrics_json_matches_the_csv_files(ci_run: tuple) -> None:
     force = _csv(out / "force.csv")
     drive = _csv(out / "drive.csv")
     m = evaluate(force["reference_n"], force["simulated_n"], tolerance_n=cfg.tolerance_n)
+    tols = csv_metric_tolerances(force["reference_n"], force["simulated_n"], cfg.tolerance_n)
     for key in ("rmse_n", "opr_pct", "r", "e", "c"):
-        assert doc[key] == pytest.approx(m[key], rel=1e-6, abs=1e-9), key
+        assert doc[key] == pytest.approx(m[key], abs=tols[key]), key
     # the compared reference is the prepared reference plus the chosen offset
     np.testing.assert_allclose(force["reference_n"], cfg.build_reference().force_n + doc["offset_n"], atol=1e-6)
-    np.testing.assert_allclose(cfg.build_model().simulate(drive["voltage_v"]).force_n, force["simulated_n"],
-                               rtol=1e-6, atol=1e-5)
+    model = cfg.build_model()
+    sim = model.simulate(drive["voltage_v"])
+    # both rounded to 9 digits (the force itself, and the drive it came from); two simulations' roundoff
+    tol_n = csv_drive_tolerance(model, drive["voltage_v"]) + 2 * simulation_tolerance(
+        model, np.max(np.abs(drive["voltage_v"])), np.max(np.abs(sim.force_n)))
+    np.testing.assert_allclose(sim.force_n, force["simulated_n"], rtol=CSV_ROUNDING, atol=tol_n)
     for key in ("peak_voltage_v", "best_iteration", "wall_s", "rmse_slope_n_per_it", "opr_slope_pct_per_it"):
         assert key in doc
     for row in doc["history"]:

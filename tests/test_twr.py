@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 from scipy import signal
+from tolerances import continuation_tolerance
 
 from baselines.optimal import solve_optimal
 from baselines.twr import PERTURBED_FIELDS, perturbed_params, regularised_inverse, twr_solve
@@ -104,9 +105,11 @@ def test_tracking_the_runout_brakes_the_mass(model):
     braking = twr_solve(model, ref, iterations=20)
     assert classic.runout.peak_force_n > 50.0
     assert braking.runout.peak_force_n < 0.1 * classic.runout.peak_force_n
-    # the run-out reported in the rows is the free response of each iterate's drive
+    # the run-out reported in the rows is the free response of each iterate's drive (the rows simulate the
+    # drive and its run-out as one signal, the result continues from the drive's final state)
+    rest = np.zeros(braking.runout.force_n.size)
     assert braking.history[braking.best_iteration]["runout_peak_force_n"] == pytest.approx(
-        braking.runout.peak_force_n, rel=1e-6)
+        braking.runout.peak_force_n, abs=continuation_tolerance(model, braking.drive_v, rest))
     assert classic.history[0]["runout_peak_force_n"] is None  # not tracked, only checked
     # the optimum (which ends at rest) is still the bound
     assert solve_optimal(model, ref).rmse_n <= braking.rmse_n

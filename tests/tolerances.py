@@ -196,3 +196,39 @@ def qp_prediction_tolerance(model: Any, certificate: Mapping[str, Any], drive_v:
     peak = np.max(np.abs(sim.force_n if output == "force" else sim.displacement_m))
     clip = float(certificate["qp_voltage_violation_v"]) * impulse_l1(*model.transfer_function(output))
     return ring + clip + path_tolerance(model, float(np.max(np.abs(sim.voltage_v))), peak, output)
+
+
+#: the relative rounding of the CSV numbers the project writes (9 significant digits: ``atomic_write_csv``'s
+#: ``%.9g`` for a run's drive.csv and force.csv, ``baselines.comparison._fmt`` for comparison.csv)
+CSV_ROUNDING = 0.5 * 10.0 ** (1 - 9)
+
+
+def csv_drive_tolerance(model: Any, drive_v: np.ndarray, output: str = "force") -> float:
+    """How far ``output`` moves when the drive is read back from a CSV: each volt rounded by CSV_ROUNDING of
+    the peak at most, through the l1 gain of the transfer function (its impulse response's l1 norm)."""
+    peak_v = float(np.max(np.abs(drive_v)))
+    return impulse_l1(*model.transfer_function(output)) * CSV_ROUNDING * peak_v
+
+
+def csv_metric_tolerances(reference_n: np.ndarray, simulated_n: np.ndarray, tolerance_n: float) -> dict[str, float]:
+    """How far ``evaluate``'s metrics of the CSV's rounded signals may lie from those of the exact signals.
+
+    Each value moved by at most rho = CSV_ROUNDING of itself, so the error by rho (|F_ref| + |F|): the rmse by
+    rho (rms_ref + rms_sim), r and e by that over their denominators (plus their own relative shift), the
+    correlation by 2 rho (rms / std of each); OPR changes only by the samples whose error lies within that
+    rounding of the tolerance (counted here). A summation's roundoff (n eps) is added to each.
+    """
+    ref, sim = np.asarray(reference_n, dtype=float), np.asarray(simulated_n, dtype=float)
+    rho, n = CSV_ROUNDING, ref.size
+    rms_ref, rms_sim = np.sqrt(np.mean(ref**2)), np.sqrt(np.mean(sim**2))
+    err, moved = np.abs(ref - sim), rho * (np.abs(ref) + np.abs(sim))
+    r = abs(rms_ref - rms_sim) / rms_ref
+    e = np.mean(err) / np.max(np.abs(ref))
+    slack = n * EPS
+    return {
+        "rmse_n": rho * (rms_ref + rms_sim) + roundoff(rms_ref + rms_sim, n),
+        "r": rho * ((rms_ref + rms_sim) / rms_ref + r) + slack,
+        "e": rho * (np.mean(np.abs(ref) + np.abs(sim)) / np.max(np.abs(ref)) + e) + slack,
+        "c": 2 * rho * (rms_ref / np.std(ref) + rms_sim / np.std(sim)) + slack,
+        "opr_pct": 100.0 * np.count_nonzero(np.abs(err - tolerance_n) <= moved) / n + slack,
+    }
