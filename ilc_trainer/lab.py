@@ -377,9 +377,9 @@ def correct(run: LabRun, model: ShakerModel, drive_full_v: np.ndarray, force_ful
 
     def row(name: str, x0: np.ndarray) -> Any:
         m, from_state = named[name]
-        return RobustSystem(m.linear_twin(), x0 if from_state else None, lab_plan.ROW_SHARE * model.params.stroke_m)
+        return RobustSystem(m.linear_twin(), x0 if from_state else None, _row_bound_m(run, name))
 
-    good = _solve_with_rows(solve, peaks, row, named, model.params.stroke_m)
+    good = _solve_with_rows(solve, peaks, row, {name: _over_m(run, name) for name in named})
     (sol, x0), used, qp_s = good
     drive = np.clip(v0 + gain * sol.correction_v, -run.v_max_v, run.v_max_v)[:n_drive]
     force = force_full_n + gain * (sol.force_n - force_full_n)
@@ -387,10 +387,22 @@ def correct(run: LabRun, model: ShakerModel, drive_full_v: np.ndarray, force_ful
     return Correction(drive, force, disp, qp_s, sol.certificate["status"], used)
 
 
-def _solve_with_rows(solve: Any, peaks: Any, row: Any, candidates: dict[str, Any],
-                     stroke_m: float) -> tuple[Any, list[str], float]:
-    """Solve, add the candidates the solution leaves beyond :data:`lab_plan.CORNER_SHARE` of the stroke as robust
-    rows (worst first, a few a round), solve again: ``(solve's answer, the rows' names, QP seconds)``.
+def _row_bound_m(run: LabRun, name: str) -> float:
+    """The bound of a planning-set prediction as a robust row of a QP: the planned limit for the planned models
+    (:data:`ilc_trainer.lab_checks.PLANNED_MODELS`), a little inside the corners' 0.999 of the stroke for the rest."""
+    return run.stroke_limit_m() if name in checks.PLANNED_MODELS else lab_plan.ROW_SHARE * run.model.params.stroke_m
+
+
+def _over_m(run: LabRun, name: str) -> float:
+    """The peak beyond which a planning-set prediction becomes a row (the check's bound, :func:`lab_checks.bound_m`)."""
+    if name in checks.PLANNED_MODELS:
+        return run.stroke_limit_m() * (1 + checks.CHECK_TOLERANCE)
+    return lab_plan.CORNER_SHARE * run.model.params.stroke_m
+
+
+def _solve_with_rows(solve: Any, peaks: Any, row: Any, candidates: dict[str, float]) -> tuple[Any, list[str], float]:
+    """Solve, add the candidates (name -> the peak beyond which it binds, m) the solution leaves beyond their
+    bound as robust rows (worst first, a few a round), solve again: ``(solve's answer, the rows' names, QP seconds)``.
 
     ``solve(rows)`` returns ``(solution, x0)`` (raising :class:`LabError` where the rows cannot all be met: the
     last solution is then kept, and the level takes the rest), ``peaks(solution)`` the planning set's peaks,
@@ -409,9 +421,8 @@ def _solve_with_rows(solve: Any, peaks: Any, row: Any, candidates: dict[str, Any
             break
         qp_s += answer[0].solve_s + answer[0].build_s
         good = (answer, list(taken))
-        over = sorted(((peak, name) for name, peak in peaks(answer[0]).items()
-                       if name in candidates and name not in taken and peak > lab_plan.CORNER_SHARE * stroke_m),
-                      reverse=True)
+        over = sorted(((peak / candidates[name], name) for name, peak in peaks(answer[0]).items()
+                       if name in candidates and name not in taken and peak > candidates[name]), reverse=True)
         if not over or len(rows) >= lab_plan.MAX_ROWS or round_ == lab_plan.ROW_ROUNDS:
             break
         for _, name in over[:lab_plan.ROWS_PER_ROUND]:
@@ -569,7 +580,6 @@ def _first_drive(run: LabRun, drive_v: np.ndarray, level: float, reasons: list[s
     pad = np.zeros(run.n_runout)
     target = np.concatenate([level * run.target_n, pad])
     v_bound = np.concatenate([np.full(n, run.v_max_v), pad])
-    stroke = run.model.params.stroke_m
     named = {f"corner{i:02d}": c for i, c in enumerate(plan.corners)} | dict(plan.open_loop)
 
     def solve(rows: tuple[Any, ...]) -> tuple[Any, None]:
@@ -585,7 +595,7 @@ def _first_drive(run: LabRun, drive_v: np.ndarray, level: float, reasons: list[s
 
     try:
         (sol, _), used, _ = _solve_with_rows(solve, peaks, lambda name, _x0: RobustSystem(
-            named[name].linear_twin(), None, lab_plan.ROW_SHARE * stroke), named, stroke)
+            named[name].linear_twin(), None, _row_bound_m(run, name)), {name: _over_m(run, name) for name in named})
     except LabError as exc:
         reasons.append(f"{exc}: the run's drive is played, at a lowered level")
         return drive_v

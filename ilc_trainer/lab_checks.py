@@ -608,18 +608,27 @@ def linear_displacement_m(model: ShakerModel, drive_v: np.ndarray) -> np.ndarray
 CHECK_TOLERANCE = 1e-4
 
 
+#: the predictions held to the planned limit (the stroke less the margin, which covers their model error): the
+#: loop's model and the planning set's open-loop predictions of the identified shaker and the refit
+#: (:mod:`ilc_trainer.lab_plan`); every other (a corner) is held within 0.999 of the stroke
+PLANNED_MODELS: tuple[str, ...] = ("model", "identified (open loop)", "refit (open loop)")
+
+
+def bound_m(check: DriveCheck, name: str) -> float:
+    """The bound the named prediction of ``check`` is held to, m (see :data:`PLANNED_MODELS`)."""
+    return check.limit_m * (1 + CHECK_TOLERANCE) if name in PLANNED_MODELS else check.stroke_m * 0.999
+
+
 def safe_level(check: DriveCheck, level: float, v_max_v: float) -> float:
-    """The largest level ``<= level`` at which the checked drive keeps ``|V| <= v_max_v``, the model within the
-    planned limit and every corner within 0.999 of the stroke (all scale with the level)."""
+    """The largest level ``<= level`` at which the checked drive keeps ``|V| <= v_max_v``, the planned models
+    within the planned limit and every corner within 0.999 of the stroke (all scale with the level)."""
     out = level
     if check.peak_voltage_v > v_max_v * (1 + 1e-9):
         out = min(out, level * v_max_v / check.peak_voltage_v)
-    model_peak = check.peaks_m["model"]
-    if model_peak > check.limit_m * (1 + CHECK_TOLERANCE):
-        out = min(out, level * check.limit_m / model_peak)
-    _, worst = check.worst
-    if worst > check.stroke_m * 0.999:
-        out = min(out, level * 0.999 * check.stroke_m / worst)
+    for name, peak in check.peaks_m.items():
+        bound = bound_m(check, name)
+        if peak > bound:
+            out = min(out, level * (check.limit_m if name in PLANNED_MODELS else bound) / peak)
     return out
 
 
@@ -636,9 +645,11 @@ def passes(check: DriveCheck, v_max_v: float, exported: bool = False) -> str | N
         if worst > check.stroke_m:
             return f"the drive is predicted to reach {100 * worst:.2f} cm on {name} (stroke {100 * check.stroke_m:g} cm)"
         return None
-    if check.peaks_m["model"] > check.limit_m * (1 + CHECK_TOLERANCE):
-        return (f"the drive is predicted to reach {100 * check.peaks_m['model']:.2f} cm on the loop's model "
-                f"(planned limit {100 * check.limit_m:.2f} cm)")
+    for name in PLANNED_MODELS:
+        if check.peaks_m.get(name, 0.0) > bound_m(check, name):
+            where = "the loop's model" if name == "model" else f"the {name}"
+            return (f"the drive is predicted to reach {100 * check.peaks_m[name]:.2f} cm on {where} "
+                    f"(planned limit {100 * check.limit_m:.2f} cm)")
     name, worst = check.worst
     if worst > check.stroke_m * 0.999 * (1 + 1e-9):
         where = name if "open loop" in name else f"{name} of the plausibility region"

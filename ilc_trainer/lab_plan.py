@@ -14,8 +14,9 @@ from the measured state        the loop's model (within the planned limit, the s
 ``x_base + M (V - V_base)``    and the corners of the current region (within 0.999 of the stroke)
 open loop ``M V`` from rest    where the refit departs from the identified model by more than
                                ``lab.max_change_from_identified_pct``: the identified model (the run's
-                               shaker file: if the sensors read low, the shaker is the one identified), the
-                               refit and the region's corners (0.999 of the stroke)
+                               shaker file: if the sensors read low, the shaker is the one identified) and
+                               the refit (within the planned limit: the margin covers their model error),
+                               and the region's corners (0.999 of the stroke)
 =============================  ==========================================================================
 
 The region (:class:`Region`) starts as ``lab.max_refit_pct`` around the identified model (frozen in

@@ -26,8 +26,9 @@ def plant_for(run_dir, **spec):
 def test_loop_lowers_the_measured_error_on_a_10pct_plant_and_keeps_the_stroke(run_dir):
     plant = plant_for(run_dir, mismatch_pct=10, seed=2, noise_force_n=1.0)
     rows = lab.simulate(run_dir, plant, 4, progress=False)
-    # the first play is lowered from 50 % until every corner of the +-25 % plausibility region keeps the stroke
-    assert rows[0]["level"] < 0.5
+    # the first play keeps its 50 %: its drive is re-solved there with the binding corners of the +-25 %
+    # plausibility region as robust rows (a few 0.1 % off where the rows' rounds end short of every corner)
+    assert 0.45 <= rows[0]["level"] <= 0.5
     assert [r["level"] for r in rows][-1] >= 0.99  # full level, less what a corner needs where the stroke binds
     first_full = [r for r in rows if r["level"] == 1.0][0]
     assert rows[-1]["ratio"] < 1.15  # near the plant's own optimum after 4 plays
@@ -179,9 +180,14 @@ def test_interrupted_loop_resumes_and_next_is_idempotent(run_dir, tmp_path):
     assert lab.next_play(run_dir, daq1)["already"] is True
 
 
-def test_first_level_is_lowered_where_a_corner_would_leave_the_stroke(run_dir):
+def test_first_play_keeps_its_level_where_a_corner_would_leave_the_stroke(run_dir):
+    offline = np.genfromtxt(run_dir / "drive.csv", delimiter=",", names=True)["voltage_v"]
+    run = lab.open_run(run_dir)
+    # the run's own drive at 100 % leaves the stroke on a corner of the +-25 % plausibility region ...
+    assert run.check_drive(run.model, offline, 1.0).worst[1] > 0.999 * 0.08
     info = lab.init(run_dir, level=1.0)
-    assert info["level"] < 1.0 and any("lowered" in r for r in info["reasons"])
+    # ... so play 1 is re-solved at its level with those corners as robust rows, not lowered to a third
+    assert info["level"] >= 0.95 and any("rather than lowering the level" in r for r in info["reasons"])
     check = info["check"]
     assert check["models_checked"] == 1 + 16  # the model and the corners of the plausibility region
     assert check["worst_peak_displacement_m"] <= 0.999 * 0.08 + 1e-9

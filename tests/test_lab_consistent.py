@@ -217,12 +217,14 @@ def test_a_drive_that_fails_the_write_check_is_never_written_whatever_the_level_
         return step
 
     monkeypatch.setattr(lab, "correct", too_big)
-    before = sorted(p.name for p in (run_dir / "lab").iterdir())
+    def written():  # the lab folder but the model optimum's cache (lab/optimum.json), which is no play
+        return sorted(str(p.relative_to(run_dir)) for p in (run_dir / "lab").rglob("*") if p.name != "optimum.json")
+
+    before = written()
     with pytest.raises(lab.LabError, match="nothing written"):
         lab.next_play(run_dir, recording(tmp_path / "d.csv", plant, drive_of(run_dir, 1)))
     assert not (run_dir / "lab" / "play02").exists()
-    assert not (run_dir / "lab" / "play01" / "measured.json").exists()
-    assert sorted(p.name for p in (run_dir / "lab").iterdir()) == before
+    assert written() == before
 
 
 def test_the_frozen_voltage_bound_is_what_every_later_play_keeps(lab_finished_run, tmp_path):
