@@ -1108,13 +1108,15 @@ def _flatten(prefix: str, value: Any) -> list[str]:
     return [f"{prefix}={yaml.safe_dump(value, default_flow_style=True).strip().removesuffix('...').strip()}"]
 
 
-#: the sections ``settings_from`` copies from its config (the method's settings, not the experiment)
-SETTINGS_KEYS: tuple[str, ...] = ("ilc", "tolerance_n")
+#: the sections ``settings_from`` copies from its config (the method's settings, not the experiment): ``limits``
+#: too, so the paper's loop keeps its opt-out of the default slew bound (which only the refinement keeps)
+SETTINGS_KEYS: tuple[str, ...] = ("ilc", "tolerance_n", "limits")
 
 
 def load_sweep(path: str | Path) -> SweepDefinition:
     """Read a sweep definition: ``configs`` (globs, relative to the file), ``methods``, ``repeats``,
-    ``settings_from`` (a config whose ``ilc:`` section and ``tolerance_n`` every run takes, e.g. the paper's),
+    ``settings_from`` (a config whose ``ilc:`` and ``limits:`` sections and ``tolerance_n`` every run takes, e.g.
+    the paper's),
     ``set`` (more overrides) and ``timesteps``.
 
     Raises:

@@ -37,8 +37,8 @@ def run(config: Config) -> RunResult:
 
     ``RunResult.extra`` holds ``certificate`` (see :func:`solve_optimal`) and, flat for tables,
     ``solver_status``, ``duality_gap_rel``, ``primal_objective_n2``, ``dual_objective_n2``,
-    ``build_s`` and ``solve_s``; with a ``limits:`` section, ``drive_limits`` (what
-    :func:`shaker_env.drive_limits.check_drive` measured on the drive).
+    ``build_s`` and ``solve_s``; ``drive_limits`` (the ``limits:`` asked for, null where opted out, and
+    what :func:`shaker_env.drive_limits.check_drive` measured on the drive).
     """
     t0 = time.perf_counter()
     reference = config.build_reference()
@@ -65,8 +65,8 @@ def run(config: Config) -> RunResult:
         "solve_s": sol.solve_s,
         "v_max_v": cert["v_max_v"],
     }
-    if limits.active:  # smooth drives on request (limits:): checked on the drive handed out
-        extra["drive_limits"] = check_drive(sol.drive_v, reference.fs_hz, limits, what="the optimum's drive")
+    # checked on the drive handed out; with the opt-out (limits off) recorded as such, with what the drive does
+    extra["drive_limits"] = check_drive(sol.drive_v, reference.fs_hz, limits, what="the optimum's drive")
     with rerun_logger(config, "optimal", cert["v_max_v"]) as log:  # one "iteration": the optimum
         log_row(log, row, row["rmse_n"], reference.force_n, sol.drive_v, sol.force_n, sol.displacement_m,
                 reference.fs_hz)

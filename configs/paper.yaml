@@ -46,4 +46,7 @@ ilc:
     init: nguyen_widrow         # initnw
     rprop: matlab               # trainrp's update (the halved step is taken after a sign change)
     validation: matlab          # max_fail checked before each update, epoch 0 included, ties not fails
+limits:
+  max_slew_v_per_s: null        # the explicit opt-out: the paper has no slew bound, and without the refinement
+                                # the network's drive could not keep one (every other config: 500 V/s)
 output: {rerun: save}

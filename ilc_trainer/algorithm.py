@@ -371,11 +371,15 @@ def run(
     robust = config.robust_models(linear)
     limits = config.drive_limits()
     if limits.active and ilc.refine_steps == 0:
-        raise ConfigError(f"{config.source}: limits: the trainer keeps them through its refinement; "
-                          "set ilc.refine_steps > 0 (or remove limits:)")
+        raise ConfigError(f"{config.source}: limits: the trainer keeps them through its refinement, which "
+                          "ilc.refine_steps 0 (the paper's loop) turns off: set ilc.refine_steps > 0, or opt out "
+                          "with limits.max_slew_v_per_s: null (and no limits.f_max_hz), as configs/paper.yaml does")
 
-    def safe(drive_v: np.ndarray) -> SafeDrive:
-        return make_safe(linear, drive_v, v_max, brake_samples=brake_samples, runout_s=ilc.runout_s, robust=robust)
+    def safe(drive_v: np.ndarray, smooth: bool = False) -> SafeDrive:
+        # A drive of the limits' QP (``smooth``) ends at rest by its constraints: braking would only move its
+        # last samples by round-off, off the 0 V end (and, were the state not at rest, beyond the slew bound).
+        return make_safe(linear, drive_v, v_max, brake_samples=0 if smooth else brake_samples,
+                         runout_s=ilc.runout_s, robust=robust)
 
     state = initial_state(config)
     state.reference_sha256 = checkpoint.reference_hash(ref)
@@ -463,7 +467,7 @@ def run(
                     fit_offset=least_squares, v_max=v_max, steps=ilc.refine_steps,
                     stroke_margin=ilc.refine_stroke_margin, stroke_weight=ilc.refine_stroke_weight,
                     dual_every=ilc.refine_dual_every, runout_s=ilc.runout_s, robust=robust, limits=limits)
-                refined = safe(state.refine_state.drive_v)
+                refined = safe(state.refine_state.drive_v, smooth=limits.active)
                 if least_squares:
                     offset = best_offset_n(ref, refined.sim.force_n)
                 # The refinement never hands out something worse than the network's own drive (with
@@ -585,9 +589,10 @@ def build_result(config: Config, state: TrainerState, model: ShakerModel, refere
 
     if state.best_drive_v is None:
         raise RuntimeError("no iteration ran: nothing to hand out")
-    safe = make_safe(model, state.best_drive_v, spec.v_max,
-                     brake_samples=brake_window(reference.pad_samples, state.best_drive_v.size, reference.fs_hz),
-                     runout_s=config.ilc.runout_s)
+    limits = config.drive_limits()
+    # with limits the best drive is the limits' QP's, at rest at its end already (see train's safe())
+    brake = 0 if limits.active else brake_window(reference.pad_samples, state.best_drive_v.size, reference.fs_hz)
+    safe = make_safe(model, state.best_drive_v, spec.v_max, brake_samples=brake, runout_s=config.ilc.runout_s)
     extra = {
         "v_max": spec.v_max,
         "stroke_m": model.params.stroke_m,
@@ -601,9 +606,8 @@ def build_result(config: Config, state: TrainerState, model: ShakerModel, refere
         "assessed_rmse_n": float(state.best_rmse_n),
         "handed_out_rmse_n": float(rmse(np.asarray(reference.force_n) + state.best_offset_n, safe.sim.force_n)),
     }
-    limits = config.drive_limits()
-    if limits.active:  # smooth drives on request (limits:): checked on the drive handed out
-        extra["drive_limits"] = check_drive(safe.drive_v, reference.fs_hz, limits, what="the trainer's drive")
+    # checked on the drive handed out; with the opt-out (limits off) recorded as such, with what the drive does
+    extra["drive_limits"] = check_drive(safe.drive_v, reference.fs_hz, limits, what="the trainer's drive")
     extra.update(convergence_slopes(state.history))
     return RunResult(method="ilc", reference=reference, offset_n=state.best_offset_n, drive_v=safe.drive_v,
                      force_n=safe.sim.force_n, displacement_m=safe.sim.displacement_m, history=state.history,

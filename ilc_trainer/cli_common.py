@@ -153,11 +153,11 @@ def run_method_cli(
             if cap is not None:
                 result.extra["capacity"] = cap
             limits = config.drive_limits()
-            if limits.active and "drive_limits" not in result.extra:  # a method that does not enforce them
+            if "drive_limits" not in result.extra:  # a method that does not enforce them (TWR, SB3)
                 from shaker_env.drive_limits import check_drive
 
                 result.extra["drive_limits"] = check_drive(result.drive_v, reference.fs_hz, limits, raise_error=False)
-                if not result.extra["drive_limits"]["ok"]:
+                if limits.active and not result.extra["drive_limits"]["ok"]:
                     print(f"warning: {name} does not enforce limits: (only the optimum, the trainer and the lab "
                           "step do): its drive breaks them (metrics.json: drive_limits)", file=sys.stderr)
             doc = write_run(result, config, run_dir, figures=config.output.figures)

@@ -30,7 +30,7 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
-from shaker_env.drive_limits import DriveLimits
+from shaker_env.drive_limits import DEFAULT_MAX_SLEW_V_PER_S, DriveLimits
 from shaker_env.io import YAMLInputError, load_yaml
 from shaker_env.model import ShakerModel
 from shaker_env.params import ShakerParams
@@ -352,16 +352,18 @@ class DaqConfig(_Section):
 
 
 class LimitsConfig(_Section):
-    """``limits:``: smooth drives on request (:mod:`shaker_env.drive_limits`; both off by default).
+    """``limits:``: smooth drives (:mod:`shaker_env.drive_limits`): a slew bound by default, the band on request.
 
     Enforced by the optimum and the lab step (constraints of their QP) and by the trainer's refinement
     (then the limits' QP on the model), checked on the written drive: the slew within 0.1 %, at most
     0.1 % of the power above ``f_max_hz``, and with either limit the drive starts and ends at 0 V.
+    ``max_slew_v_per_s: null`` (and no ``f_max_hz``) is the explicit opt-out (e.g. the paper's loop,
+    whose network drive has no refinement to keep them); ``metrics.json`` records it (``drive_limits``).
     """
 
-    max_slew_v_per_s: float | None = Field(None, gt=0, allow_inf_nan=False,
+    max_slew_v_per_s: float | None = Field(DEFAULT_MAX_SLEW_V_PER_S, gt=0, allow_inf_nan=False,
                                            description="largest |dV/dt| between consecutive samples (and from/to "
-                                                       "0 V at the ends), V/s (None: no limit)")
+                                                       "0 V at the ends), V/s (null: no limit, the opt-out)")
     f_max_hz: float | None = Field(None, gt=0, allow_inf_nan=False,
                                    description="band edge of the drive, Hz: the drive is a cubic spline with knots "
                                                "every 0.75 / f_max_hz s (None: no band limit)")

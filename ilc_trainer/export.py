@@ -347,7 +347,7 @@ def export(run_dir: str | Path, out: str | Path, *, play: int | None = None, fmt
         raise ExportError(f"{source}: with the ramps the displacement reaches {100 * peaks[worst]:.2f} cm on "
                           f"{worst} (stroke +-{100 * stroke:g} cm): not exported")
     limits = config.drive_limits()
-    limits_check = check_drive(faded, fs, limits, raise_error=False) if limits.active else None
+    limits_check = check_drive(faded, fs, limits, raise_error=False)  # the opt-out recorded too (limits null)
     below = 1.0 - power_above(faded, fs, AC_COUPLING_CUTOFF_HZ)
     warnings = []
     if below > 0.5:

@@ -5,7 +5,9 @@
     python scripts/drive_limits_cost.py --trainer --out docs/drive_limits_cost.json   # + the trainer's rows
 
 Each row is ``python -m baselines.optimal`` on the config (robust corners included) with the limits set by
-``--set``: no limit; slew limits of 1571, 500, 200 and 100 V/s; a 50 Hz band edge; 1571 V/s and 50 Hz together.
+``--set``: no limit (the opt-out, ``limits.max_slew_v_per_s=null``); slew limits of 1571, 500 (the default,
+``shaker_env.drive_limits.DEFAULT_MAX_SLEW_V_PER_S``), 200 and 100 V/s; a 50 Hz band edge; 1571 V/s and 50 Hz
+together. ``--trainer`` adds the trainer without a limit, at 1571 V/s and at the default.
 1571 V/s (= 2 pi 50 Hz x 5 V) is what a full-scale sine at the 50 Hz band the model is identified on needs:
 the slew limit typical of a power amplifier specified for a 50 Hz full-power bandwidth; 500-100 V/s are
 softer ones (where the limit starts to cost). Also reported: the unconstrained optimum's own slew and power
@@ -34,8 +36,8 @@ VARIANTS = [("none", None, None), ("slew 1571 V/s", 1571.0, None), ("slew 500 V/
             ("slew 1571 V/s + band 50 Hz", 1571.0, 50.0)]
 
 
-#: the trainer's rows (``--trainer``): its default drive and the amplifier-typical slew limit
-TRAINER_VARIANTS = [("none", None, None), ("slew 1571 V/s", 1571.0, None)]
+#: the trainer's rows (``--trainer``): no limit (the opt-out), the amplifier-typical slew limit and the default
+TRAINER_VARIANTS = [("none", None, None), ("slew 1571 V/s", 1571.0, None), ("slew 500 V/s", 500.0, None)]
 
 
 def _run_method(method: str, config) -> object:
@@ -95,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--configs", nargs="+", type=Path,
                         default=[_ROOT / "configs" / "exp11.yaml", _ROOT / "configs" / "exp13.yaml"])
     parser.add_argument("--out", type=Path, default=_ROOT / "docs" / "drive_limits_cost.json")
-    parser.add_argument("--trainer", action="store_true", help="also the trainer, without and with 1571 V/s")
+    parser.add_argument("--trainer", action="store_true", help="also the trainer: no limit, 1571 V/s, 500 V/s")
     args = parser.parse_args(argv)
     table = rows(args.configs, trainer=args.trainer)
     command = "python scripts/drive_limits_cost.py" + (" --trainer" if args.trainer else "")

@@ -28,7 +28,7 @@ from ilc_trainer.figures import convergence_slopes  # noqa: E402
 from shaker_env.io import atomic_write_json  # noqa: E402
 
 PAPER_LOOP = ["ilc.refine_steps=0", "ilc.offset_mode=random", "ilc.keep_initial=false", "ilc.v_max=3.7",
-              "ilc.min_improvement=0", "ilc.threads=1"]
+              "ilc.min_improvement=0", "ilc.threads=1", "limits.max_slew_v_per_s=null"]
 MATLAB = ["ilc.train.scaling=mapminmax", "ilc.train.init=nguyen_widrow", "ilc.train.rprop=matlab",
           "ilc.train.validation=matlab", "ilc.offset_center=previous"]
 VARIANTS = {

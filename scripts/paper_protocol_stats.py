@@ -75,10 +75,11 @@ DEFINITIONS: dict[str, str] = {
 
 
 def paper_semantics(paper_config: str | Path = PAPER_CONFIG) -> list[str]:
-    """``paper.yaml``'s ``ilc:`` section (and ``tolerance_n``) as overrides, without :data:`SIZE_KEYS`."""
+    """``paper.yaml``'s ``ilc:`` and ``limits:`` sections (and ``tolerance_n``) as overrides, without :data:`SIZE_KEYS`."""
     data = yaml.safe_load(Path(paper_config).read_text()) or {}
     out = []
-    for item in comparison._flatten("ilc", data.get("ilc", {})) + comparison._flatten("tolerance_n", data["tolerance_n"]):
+    for item in (comparison._flatten("ilc", data.get("ilc", {})) + comparison._flatten("limits", data.get("limits", {}))
+                 + comparison._flatten("tolerance_n", data["tolerance_n"])):
         key = item.split("=", 1)[0]
         if key.removeprefix("ilc.") not in SIZE_KEYS:
             out.append(item)

@@ -6,7 +6,8 @@
 
 Each trial samples the trainer's options (:data:`SPACE`: ``ilc.m``, ``ilc.hidden``, ``ilc.decimation``,
 ``tolerance_n`` (the buffer's acceptance band; it also defines OPR), ``ilc.buffer_size``,
-``ilc.refine_steps``) and runs the ``ilc`` method on every experiment as one sweep of
+``ilc.refine_steps``; a trial with 0 opts out of the default slew bound, ``limits.max_slew_v_per_s=null``,
+which only the refinement keeps) and runs the ``ilc`` method on every experiment as one sweep of
 :func:`baselines.comparison.execute` (so a trial's experiments run in parallel on the chosen backend,
 and a rerun of the same search reuses finished trials). The two objectives, both minimised (Optuna's
 multi-objective TPE): the mean over experiments of RMSE / optimum (the constrained optimum runs once
@@ -86,7 +87,11 @@ def sample(trial: Any, names: list[str], space: dict[str, tuple[str, str, Any]] 
 
 
 def _overrides(values: dict[str, Any]) -> list[str]:
-    return [f"{k}={v}" for k, v in values.items()]
+    out = [f"{k}={v}" for k, v in values.items()]
+    if values.get("ilc.refine_steps") == 0:
+        # the paper's loop has no refinement to keep the default slew bound: its explicit opt-out
+        out.append("limits.max_slew_v_per_s=null")
+    return out
 
 
 def _trial_dir(out: Path, values: dict[str, Any]) -> Path:

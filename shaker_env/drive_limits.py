@@ -1,7 +1,8 @@
-"""Smooth drives on request: a slew-rate limit and a band edge, as the QP enforces them and as a drive is checked.
+"""Smooth drives: a slew-rate limit and a band edge, as the QP enforces them and as a drive is checked.
 
-The ``limits:`` section of a config (``limits.max_slew_v_per_s``, ``limits.f_max_hz``; both off by
-default) asks for drives an amplifier and a model identified up to a band edge are comfortable with:
+The ``limits:`` section of a config (``limits.max_slew_v_per_s``, default :data:`DEFAULT_MAX_SLEW_V_PER_S`,
+``null`` the explicit opt-out; ``limits.f_max_hz``, off by default) asks for drives an amplifier and a
+model identified up to a band edge are comfortable with:
 
 - **slew**: ``|V_{i+1} - V_i| * fs <= max_slew_v_per_s`` on consecutive samples, the jump from the 0 V
   before the drive and back to 0 V after it included. In the QP (:mod:`shaker_env.qp`) these are
@@ -16,8 +17,9 @@ default) asks for drives an amplifier and a model identified up to a band edge a
   constraints over tens of thousands of samples would make the QP unaffordable; the basis makes it
   smaller (the drive has ``n f_max_hz / (0.75 fs)`` unknowns instead of ``n``).
 
-With either limit on, the drive's first and last samples are 0 V (the QP holds them there), so a
-generator starts and stops without a step whatever ramps ``export`` adds.
+With either limit on, the drive's first and last samples are 0 V (equality rows of the QP, or the
+band's basis), so a generator starts and stops without a step whatever ramps ``export`` adds.
+:class:`DriveLimits` itself (the solver's argument) is off unless given: the default lives in the config.
 """
 
 from __future__ import annotations
@@ -32,6 +34,10 @@ import scipy.sparse as sp
 KNOT_SPACING_REL = 0.75
 #: largest share of a drive's power (DC included) allowed above ``f_max_hz`` by :func:`check_drive`
 BAND_POWER_TOLERANCE = 1e-3
+#: ``limits.max_slew_v_per_s`` of a config that does not set it, V/s: a one-sample kick from 0 V is gone and
+#: the optimum pays at most 0.5 % RMSE for it on every Table 1 experiment (``scripts/compare.py``, the
+#: README's Table 1 paragraph; ``scripts/drive_limits_cost.py`` for 1571-100 V/s)
+DEFAULT_MAX_SLEW_V_PER_S = 500.0
 #: relative tolerance on the slew limit in :func:`check_drive` (the QP's feasibility tolerance and the
 #: safety scaling afterwards leave the limit exceeded by round-off at most)
 SLEW_TOLERANCE_REL = 1e-3

@@ -127,6 +127,8 @@ class QPProblem:
     #: with a band limit the solver's variables are ``y``, the layout above is ``x = expand @ y + shift``
     expand: sp.csc_matrix | None = None
     shift: np.ndarray | None = None
+    #: samples whose whole drive ``V0 + dV`` is held at exactly 0 V (the first and last live sample under limits)
+    zero_samples: np.ndarray | None = None
 
     @property
     def n_states(self) -> int:
@@ -202,7 +204,7 @@ def build_qp(system: LinearDynamics, reference_n: np.ndarray, v_max_v: float, st
             minimiser, but the solver's relative gap no longer measures the error itself.
         limits: slew and band limits on the whole drive ``V0 + dV`` (:mod:`shaker_env.drive_limits`): slew
             as linear rows on consecutive samples, the band as ``V = B u`` on a spline basis; with either,
-            the first and the last sample with a bound above 0 V are held at 0 V.
+            the first and the last sample with a bound above 0 V are held at 0 V (equality rows).
         fs_hz: the drive's rate for ``limits`` (default: ``system.fs_hz``).
     """
     ref = check_reference(reference_n)
@@ -215,14 +217,14 @@ def build_qp(system: LinearDynamics, reference_n: np.ndarray, v_max_v: float, st
         raise ValueError("v_max_v: expected finite voltage bounds >= 0 V")
     limits = limits if limits is not None and limits.active else None
     fs = float(fs_hz if fs_hz is not None else getattr(system, "fs_hz", 0.0))
+    ends = np.zeros(0, dtype=int)
     if limits is not None:
         if not fs > 0:
             raise ValueError("build_qp: limits need the drive's rate (fs_hz)")
         check_band(limits, fs)
         live = np.flatnonzero(v_max > 0)
-        v_max = v_max.copy()
         if live.size:  # the drive starts and ends at 0 V (its run-out, if any, is held at 0 V anyway)
-            v_max[[live[0], live[-1]]] = 0.0
+            ends = np.unique(live[[0, -1]])
     if not np.isfinite(drive_weight_n2_per_v2) or drive_weight_n2_per_v2 < 0:
         raise ValueError(f"drive_weight_n2_per_v2: expected a finite weight >= 0, got {drive_weight_n2_per_v2!r}")
 
@@ -267,6 +269,12 @@ def build_qp(system: LinearDynamics, reference_n: np.ndarray, v_max_v: float, st
         sel = sp.csr_matrix((np.ones(rest.size), (np.arange(rest.size), n_z - k + rest)), shape=(rest.size, n_z))
         eq_blocks.append(place(sel, i_z, rest.size))
         eq_rhs.append(term[rest] / scales[rest])
+    if ends.size:
+        # V0 + dV = 0 there as equalities: a pair of box rows 0 <= 0 would leave the cone no interior and
+        # the sample only within the solver's tolerance of 0 V
+        sel_end = sp.csr_matrix((np.ones(ends.size), (np.arange(ends.size), ends)), shape=(ends.size, n))
+        eq_blocks.append(place(sel_end, i_v, ends.size))
+        eq_rhs.append(-v0[ends])
     for ch, col in zip(chains, offsets[:-1]):
         zb, vb = ch[0], ch[1]
         eq_blocks.append(place(zb, col, zb.shape[0]) - place(vb, i_v, zb.shape[0]))
@@ -322,19 +330,20 @@ def build_qp(system: LinearDynamics, reference_n: np.ndarray, v_max_v: float, st
         b_all = b_all - a_all @ shift
         a_all = (a_all @ expand).tocsr()
         a_all.eliminate_zeros()
-        # Rows the basis made empty (the bounds of the two end samples, 0 <= 0) leave the cone no interior.
+        # Rows the basis made empty (the two end samples' bounds and equalities, which it meets by
+        # construction) leave the cone no interior and the equalities rank-deficient.
         empty = np.diff(a_all.indptr) == 0
-        empty[:n_eq] = False
-        if np.any(b_all[empty] < -1e-12):
+        if np.any(np.abs(b_all[:n_eq][empty[:n_eq]]) > 1e-12) or np.any(b_all[n_eq:][empty[n_eq:]] < -1e-12):
             raise ValueError("build_qp: the band's basis cannot meet the drive offset's bounds")
         a_all, b_all = a_all[~empty].tocsc(), b_all[~empty]
-        n_in -= int(empty.sum())
+        n_in -= int(empty[n_eq:].sum())
+        n_eq -= int(empty[:n_eq].sum())
     return QPProblem(
         P=p, q=q, A=a_all, b=b_all,
         cones=[clarabel.ZeroConeT(n_eq), clarabel.NonnegativeConeT(n_in)],
         n_samples=n, optimise_offset=optimise_offset, n_equalities=n_eq, scales=scales,
         end_at_rest=end_at_rest, i_offset=i_b if optimise_offset else None, objective_constant=constant,
-        expand=expand, shift=shift,
+        expand=expand, shift=shift, zero_samples=ends if ends.size else None,
     )
 
 
@@ -432,6 +441,8 @@ def solve_qp(system: LinearDynamics, reference_n: np.ndarray, v_max_v: float, st
     force = f0 + states @ np.asarray(system.c_force)
     disp = x0 + states @ np.asarray(system.c_disp)
     drive = v0 + qp.drive_v(x)
+    if qp.zero_samples is not None:  # equalities: within the primal residual of 0 V, made exact
+        drive[qp.zero_samples] = 0.0
 
     kkt = _kkt_residuals(qp, x, s, z)
     sse_unit = FORCE_SCALE_N**2  # one scaled objective unit in N^2

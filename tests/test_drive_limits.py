@@ -9,6 +9,7 @@ import pytest
 from ilc_trainer.config import ConfigError, load_config
 from shaker_env.drive_limits import (
     BAND_POWER_TOLERANCE,
+    DEFAULT_MAX_SLEW_V_PER_S,
     SLEW_TOLERANCE_REL,
     DriveLimitError,
     DriveLimits,
@@ -100,7 +101,9 @@ def test_check_drive_names_what_is_broken() -> None:
 
 
 def test_limits_config_is_checked(tmp_path) -> None:
-    assert load_config(CI).drive_limits() == DriveLimits()  # off by default: results stay
+    assert load_config(CI).drive_limits() == DriveLimits(DEFAULT_MAX_SLEW_V_PER_S, None)  # smooth by default
+    assert load_config(CI, ["limits.max_slew_v_per_s=null"]).drive_limits() == DriveLimits()  # the opt-out
+    assert load_config(ROOT / "configs" / "paper.yaml").drive_limits() == DriveLimits()  # the paper's loop
     cfg = load_config(CI, ["limits.f_max_hz=600"])
     with pytest.raises(ConfigError, match="limits.f_max_hz: 600 Hz is not below the Nyquist rate"):
         cfg.drive_limits()
@@ -141,3 +144,108 @@ def test_the_lab_loops_drives_keep_the_limits(tmp_path) -> None:
     lab.simulate(run_dir, plant, 2, progress=False)
     for k in (1, 2, 3):
         _holds(np.asarray(read_csv(run_dir / "lab" / f"play{k:02d}" / "drive.csv")["voltage_v"]), limits)
+
+
+# -- smooth by default (issue 27, item 3): every method that enforces limits, on its written drive --------------
+DEFAULT = DriveLimits(DEFAULT_MAX_SLEW_V_PER_S, None)
+
+
+def _smooth_by_default(drive: np.ndarray, fs_hz: float) -> None:
+    """0 V exactly at both ends and no step above the default bound, the steps from and to 0 V included."""
+    assert drive[0] == 0.0 and drive[-1] == 0.0, (drive[:2], drive[-2:])
+    steps = np.abs(np.diff(np.concatenate([[0.0], drive, [0.0]]))) * fs_hz
+    assert steps.max() <= DEFAULT_MAX_SLEW_V_PER_S * (1 + SLEW_TOLERANCE_REL), steps.max()
+
+
+def _drive(run_dir: Path) -> np.ndarray:
+    return np.asarray(read_csv(run_dir / "drive.csv")["voltage_v"], dtype=float)
+
+
+@pytest.fixture(scope="module")
+def default_and_opt_out(tmp_path_factory) -> tuple[Path, Path]:
+    """The optimum on ci.yaml as it is (the default bound) and with the opt-out ``limits.max_slew_v_per_s=null``."""
+    from baselines.optimal import main as optimal_main
+
+    root = tmp_path_factory.mktemp("smooth")
+    dirs = root / "default", root / "null"
+    for out, sets in zip(dirs, ([], ["--set", "limits.max_slew_v_per_s=null"])):
+        assert optimal_main(["--config", str(CI), "--out", str(out), "--rerun", "off", *sets]) == 0
+    return dirs
+
+
+def test_the_optimum_is_smooth_by_default_and_the_opt_out_is_recorded(default_and_opt_out) -> None:
+    smooth, free = default_and_opt_out
+    fs = load_config(CI).reference.fs_hz
+    # meaningful only where the unlimited optimum kicks or slews beyond the default bound
+    assert max_slew_v_per_s(_drive(free), fs) > 1.5 * DEFAULT_MAX_SLEW_V_PER_S
+    _smooth_by_default(_drive(smooth), fs)
+    doc = json.loads((smooth / "metrics.json").read_text())
+    assert doc["drive_limits"]["ok"] and doc["drive_limits"]["limits"] == DEFAULT.to_dict()
+    opted = json.loads((free / "metrics.json").read_text())["drive_limits"]
+    assert opted["limits"] == {"max_slew_v_per_s": None, "f_max_hz": None}
+    assert opted["max_slew_v_per_s"] == pytest.approx(max_slew_v_per_s(_drive(free), fs), rel=1e-6)
+    # what the bound costs here: a feasible set that contains the smooth drive, so never better
+    assert doc["rmse_n"] >= json.loads((free / "metrics.json").read_text())["rmse_n"] * (1 - 1e-6)
+
+
+def test_the_qp_holds_the_live_ends_at_exactly_0_v(model, harsh) -> None:
+    """Equality rows, not a box 0 <= V <= 0: the first and last live samples (not the run-out's) are 0 V."""
+    n = harsh.size
+    bound = np.concatenate([np.full(n - 100, 5.0), np.zeros(100)])  # a run-out held at 0 V, as the lab step's
+    sol = solve_qp(model, harsh, bound, model.params.stroke_m * 0.99, limits=DEFAULT, fs_hz=FS, tolerance=1e-7)
+    drive = sol.correction_v
+    assert drive[0] == 0.0 and drive[n - 101] == 0.0
+    # the run-out's 0 V bound is a box row: 0 V within the solver's own primal residual only
+    assert np.max(np.abs(drive[n - 100:])) <= sol.certificate["primal_residual"]
+    qp = build_qp(model, harsh, bound, 0.079, limits=DEFAULT, fs_hz=FS)
+    assert list(qp.zero_samples) == [0, n - 101]
+    free = build_qp(model, harsh, bound, 0.079)
+    assert qp.n_equalities == free.n_equalities + 2
+
+
+def test_the_trainer_is_smooth_by_default_and_the_papers_loop_must_opt_out(tmp_path) -> None:
+    from ilc_trainer import algorithm, cli
+
+    out = tmp_path / "ilc"
+    assert cli.main(["--config", str(CI), "--out", str(out), "--rerun", "off", "--no-progress",
+                     "--set", "ilc.max_iterations=1"]) == 0
+    _smooth_by_default(_drive(out), load_config(CI).reference.fs_hz)
+    assert json.loads((out / "metrics.json").read_text())["drive_limits"]["ok"]
+    # without the refinement nothing keeps the bound: one line naming the opt-out, not a silently rough drive
+    with pytest.raises(ConfigError, match=r"limits.max_slew_v_per_s: null"):
+        algorithm.run(load_config(CI, ["ilc.refine_steps=0"]), run_dir=tmp_path / "paper")
+
+
+def test_twr_does_not_enforce_the_default_and_warns(tmp_path, capsys) -> None:
+    from baselines.twr import main as twr_main
+
+    out = tmp_path / "twr"
+    assert twr_main(["--config", str(CI), "--out", str(out), "--rerun", "off"]) == 0
+    check = json.loads((out / "metrics.json").read_text())["drive_limits"]
+    assert check["limits"] == DEFAULT.to_dict()
+    broken = not check["ok"]
+    assert broken == (max_slew_v_per_s(_drive(out), load_config(CI).reference.fs_hz)
+                      > DEFAULT_MAX_SLEW_V_PER_S * (1 + SLEW_TOLERANCE_REL) or abs(_drive(out)[0]) > 1e-6)
+    assert broken, "TWR's drive on ci.yaml keeps the bound: the warning is not exercised"
+    assert "warning: twr does not enforce limits:" in capsys.readouterr().err
+
+
+def test_the_lab_step_and_export_are_smooth_by_default(lab_finished_run, tmp_path) -> None:
+    """The lab's default run (no limits: section), one correction on a 5 % plant, and both exports."""
+    from conftest import copy_run
+
+    from ilc_trainer import lab
+    from ilc_trainer.export import export
+
+    run_dir = copy_run(lab_finished_run, tmp_path / "run")
+    config = load_config(run_dir / "config.yaml")
+    assert config.drive_limits() == DEFAULT
+    fs = config.reference.fs_hz
+    lab.simulate(run_dir, config.build_plant({"mismatch_pct": 5, "seed": 3}), 1, progress=False)
+    for k in (1, 2):
+        _smooth_by_default(_drive(run_dir / "lab" / f"play{k:02d}"), fs)
+    for play in (None, 2):
+        out = tmp_path / f"export-{play}.csv"
+        doc = export(run_dir, out, play=play, ramp_s=0.2)
+        assert doc["drive_limits"]["ok"] and doc["drive_limits"]["limits"] == DEFAULT.to_dict()
+        _smooth_by_default(np.asarray(read_csv(out)["voltage_v"], dtype=float), fs)

@@ -104,8 +104,14 @@ def test_rate_48k_resamples_and_is_checked_at_that_rate(run_dir, tmp_path) -> No
     np.testing.assert_allclose(volts[::48], faded, atol=0.02 * np.max(np.abs(faded)))
     assert np.max(np.abs(volts)) <= 5.0 and volts[0] == 0.0 and volts[-1] == 0.0
     # the stroke check is on the model at 48 kHz: its displacement is the 1 kHz one to within the interpolation
-    peak48 = max(float(np.max(np.abs(simulate_with_runout(ShakerModel(fs_hz=48000.0), volts)[0].displacement_m))), 0)
-    assert doc["predicted_peak_displacement_m"] >= peak48 - 1e-12
+    model48 = ShakerModel(fs_hz=48000.0)
+    peak48 = max(float(np.max(np.abs(simulate_with_runout(model48, volts)[0].displacement_m))), 0)
+    # the check saw the file before its 24-bit rounding: they differ by at most half an LSB through the
+    # displacement's impulse response (its l1 norm)
+    impulse = simulate_with_runout(model48, np.concatenate([[1.0], np.zeros(47)]))
+    l1_m_per_v = float(np.sum(np.abs(np.concatenate([impulse[0].displacement_m, impulse[1].displacement_m]))))
+    lsb_v = doc["wav_full_scale_v"] / (2 ** 23 - 1)
+    assert doc["predicted_peak_displacement_m"] >= peak48 - 0.5 * lsb_v * l1_m_per_v
     assert doc["resampling"]["up"] == 48 and doc["resampling"]["down"] == 1
 
 

@@ -21,7 +21,7 @@ PAPER = ROOT / "configs" / "paper.yaml"
 
 #: ci.yaml run as the paper's loop: no refinement, the paper's random offsets, a plain FIFO
 FAITHFUL = ["ilc.refine_steps=0", "ilc.offset_mode=random", "ilc.keep_initial=false",
-            "ilc.max_iterations=2", "ilc.max_unimproved=5"]
+            "ilc.max_iterations=2", "ilc.max_unimproved=5", "limits.max_slew_v_per_s=null"]
 
 
 @pytest.fixture(autouse=True)

@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 CI = ROOT / "configs" / "ci.yaml"
 #: ci.yaml as the paper's loop, tiny training
 PAPER_LOOP = ["ilc.refine_steps=0", "ilc.offset_mode=random", "ilc.keep_initial=false", "ilc.min_improvement=0",
-              "ilc.train.epochs=3", "ilc.threads=1", "output.rerun=off"]
+              "ilc.train.epochs=3", "ilc.threads=1", "output.rerun=off", "limits.max_slew_v_per_s=null"]
 
 
 @pytest.fixture(autouse=True)

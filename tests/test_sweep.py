@@ -342,6 +342,8 @@ def test_the_paper_protocol_sweep_definition() -> None:
                 "max_unimproved", "refine_steps"):
         assert getattr(cfg.ilc, key) == paper["ilc"][key], key
     assert cfg.ilc.train.epochs == paper["ilc"]["train"]["epochs"] and cfg.ilc.train.goal == paper["ilc"]["train"]["goal"]
+    # the paper's opt-out of the default slew bound travels with its loop (no refinement could keep the bound)
+    assert cfg.limits.max_slew_v_per_s is None and paper["limits"]["max_slew_v_per_s"] is None
     assert (cfg.name, cfg.seed, cfg.ilc.threads) == ("exp13", 13 + 9, 1)  # the experiment's own reference and seed
 
 

@@ -30,7 +30,8 @@ TARGET_WALL_S = 120.0
 TARGET_RATIO = 1.10
 #: the paper's algorithm switches (everything beyond the paper off), applied to a fast config
 PAPER_ALGORITHM = ["ilc.refine_steps=0", "ilc.offset_mode=random", "ilc.keep_initial=false", "ilc.v_max=3.7",
-                   "ilc.max_unimproved=7", "ilc.min_improvement=0", "ilc.max_iterations=20"]
+                   "ilc.max_unimproved=7", "ilc.min_improvement=0", "ilc.max_iterations=20",
+                   "limits.max_slew_v_per_s=null"]  # no refinement: nothing keeps the default slew bound
 
 
 def _cli_run(config: Path, out: Path, overrides: list[str], rerun: str = "save") -> dict[str, Any]:
