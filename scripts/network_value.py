@@ -7,6 +7,8 @@ same refinement started from the zero drive with the same total budget of trials
 iterations x ``ilc.refine_steps``, one uninterrupted accelerated descent, least-squares offset);
 (3) the constrained optimum. Both drives go through the same safety step (clip, end at rest, stroke).
 Writes one JSON with the RMSEs, their ratios to the optimum and the wall times.
+Measured without the default slew bound (``limits.max_slew_v_per_s=null`` comes first; a ``--set`` may
+change it): under a limit the trainer's refinement is the limits' exact QP, not the descent compared here.
 """
 
 from __future__ import annotations
@@ -86,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     rows = []
     for path in args.configs:
-        row = measure(path, args.overrides)
+        row = measure(path, ["limits.max_slew_v_per_s=null", *args.overrides])
         rows.append(row)
         print(f"{path}: optimum {row['optimum_rmse_n']:.4f} N; trainer {row['trainer']['rmse_n']:.4f} N "
               f"({row['trainer_over_optimum']:.4f} x, {row['trainer']['iterations']} it); refinement alone "

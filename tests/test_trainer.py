@@ -216,7 +216,8 @@ def test_run_converges_well_below_the_reference(ci_run: tuple) -> None:
     _, doc = ci_run
     hist = doc["history"]
     assert len(hist) >= 2
-    assert doc["rmse_n"] < hist[0]["rmse_n"]
+    # under the default slew bound the refinement is the limits' exact QP: iteration 1 may be the best already
+    assert doc["rmse_n"] <= hist[0]["rmse_n"]
     assert doc["rmse_n"] == pytest.approx(min(h["rmse_n"] for h in hist), rel=1e-9)
     assert doc["rmse_n"] < 0.25 * doc["reference_rms_n"]
     assert doc["best_iteration"] == min(hist, key=lambda h: h["rmse_n"])["iteration"]
