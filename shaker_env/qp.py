@@ -602,9 +602,11 @@ def solve_optimal(
                                runout=empty, certificate=cert, build_s=sol.build_s, solve_s=sol.solve_s)
 
     # Hand out a drive that honours both limits exactly: clip the solver-tolerance overshoot of the
-    # voltage, then scale the whole drive if the stroke is exceeded (linear from rest, so exact).
+    # voltage, then scale the whole drive if the stroke is exceeded (linear from rest, so exact up to the
+    # simulation's round-off: about 1e-13 m over 21 000 samples, more than a 1e-12 headroom leaves at 8 cm,
+    # which failed four scalings in a row on an exp11 corner at 1571 V/s; 1e-9 costs nothing measurable).
     try:
-        safe = make_safe(model, qp_drive, v_max, stroke_m=stroke, stroke_share=1.0, headroom=1.0 - 1e-12,
+        safe = make_safe(model, qp_drive, v_max, stroke_m=stroke, stroke_share=1.0, headroom=1.0 - 1e-9,
                          max_tries=4, robust=robust)
     except StrokeError as exc:
         raise OptimalSolveError(f"the optimal drive still exceeds the stroke: {exc}") from None
