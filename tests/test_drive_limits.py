@@ -1,4 +1,4 @@
-"""Smooth drives on request (``limits:``): the slew and band limits hold on the drive every layer writes."""
+"""Smooth drives (``limits:``, 500 V/s slew by default): the slew and band limits hold on every drive written."""
 
 import json
 from pathlib import Path
