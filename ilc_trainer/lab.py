@@ -334,6 +334,25 @@ def sensor_gain(force_n: np.ndarray, displacement_m: np.ndarray, moving_mass_kg:
     return ls_gain(_highpassed(displacement_m - displacement_m.mean(), fs_hz), from_force)
 
 
+#: the Q-filter's corner: this many times the band holding 99.9 % of the reference's power, and at least Q_MIN_HZ
+Q_BAND_FACTOR, Q_MIN_HZ = 3.0, 10.0
+
+
+def q_filter_hz(run: LabRun) -> float:
+    """The corner above which the correction trusts the model's prediction rather than the measurement, Hz."""
+    return min(max(Q_MIN_HZ, Q_BAND_FACTOR * checks.band_hz(run.target_n, run.fs_hz)), 0.45 * run.fs_hz)
+
+
+def q_filtered(measured: np.ndarray, predicted: np.ndarray, corner_hz: float, fs_hz: float) -> np.ndarray:
+    """``predicted`` plus the measured error below ``corner_hz`` (4th-order Butterworth, zero phase): the
+    measurement where the reference has content, the model above it, where the sensors see mostly noise."""
+    from scipy import signal
+
+    sos = signal.butter(4, corner_hz, fs=fs_hz, output="sos")
+    err = measured - predicted[:measured.size]
+    return predicted[:measured.size] + signal.sosfiltfilt(sos, err)
+
+
 @dataclass
 class Correction:
     """The next full-level drive and what the QP predicts for it at full level."""
@@ -752,11 +771,16 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     # 5: correct, at full level
     t_qp0 = time.perf_counter()
     drive_full = drive / level
-    force_full = meas.force_n / level
+    # the measured state with the sensor noise above the reference's band filtered out (ILC's Q-filter): a play
+    # at 50 % doubles the noise when scaled to full level, and the QP would correct for it
+    q_hz = q_filter_hz(run)
+    sim = model.simulate(_padded(drive, horizon))
+    force_full = q_filtered(meas.force_n, sim.force_n, q_hz, run.fs_hz) / level
     if disp_meas is not None:
         estimate_full = disp_meas / level
+        filtered = q_filtered(disp_meas, sim.displacement_m, q_hz, run.fs_hz) / level
         # where the displacement reads less than the force's motion, one of the two reads low: plan on the larger
-        disp_full = estimate_full * max(1.0, 1.0 / metrics["sensor_gain"]) if metrics["sensor_gain"] > 0 else estimate_full
+        disp_full = filtered * max(1.0, 1.0 / metrics["sensor_gain"]) if metrics["sensor_gain"] > 0 else filtered
     else:
         # the estimate inherits the force sensor's sensitivity: planned as if it read up to the tolerance low
         estimate_full = estimate_displacement(model, _padded(drive_full, horizon), force_full)
