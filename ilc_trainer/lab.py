@@ -334,13 +334,13 @@ def sensor_gain(force_n: np.ndarray, displacement_m: np.ndarray, moving_mass_kg:
     return ls_gain(_highpassed(displacement_m - displacement_m.mean(), fs_hz), from_force)
 
 
-#: the Q-filter's corner: this many times the band holding 99.9 % of the reference's power, and at least Q_MIN_HZ
-Q_BAND_FACTOR, Q_MIN_HZ = 3.0, 10.0
+#: the Q-filter's corner: this many times the band holding Q_SHARE of the reference's power, and at least Q_MIN_HZ
+Q_BAND_FACTOR, Q_SHARE, Q_MIN_HZ = 3.0, 0.99, 10.0
 
 
 def q_filter_hz(run: LabRun) -> float:
     """The corner above which the correction trusts the model's prediction rather than the measurement, Hz."""
-    return min(max(Q_MIN_HZ, Q_BAND_FACTOR * checks.band_hz(run.target_n, run.fs_hz)), 0.45 * run.fs_hz)
+    return min(max(Q_MIN_HZ, Q_BAND_FACTOR * checks.band_hz(run.target_n, run.fs_hz, Q_SHARE)), 0.45 * run.fs_hz)
 
 
 def q_filtered(measured: np.ndarray, predicted: np.ndarray, corner_hz: float, fs_hz: float) -> np.ndarray:
