@@ -690,6 +690,7 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     src = str(measured_path)
     s = run.settings
     _refuse_files_in_the_way(d, run.config.output.figures)
+    _refuse_new_play_in_the_way(run.play_dir(k + 1))
     _refuse_own_file(run, measured_path, history)
 
     # 1: read and align
@@ -917,6 +918,36 @@ def _refuse_files_in_the_way(d: Path, figures: bool = True) -> None:
         if columns not in MEASURED_COLUMNS:
             raise LabError(f"{path}: this file is not the loop's (it writes the aligned measurement under this "
                            "name): move it out of the play folder and hand it in from there")
+
+
+#: what the loop writes in a new play folder, and the columns or keys that make a file of that name its own
+NEW_PLAY_FILES: dict[str, tuple[str, ...]] = {"drive.csv": ("t_s", "voltage_v"),
+                                              "predicted.csv": ("t_s", "force_n", "displacement_m"),
+                                              MODEL_NAME: ("params", "fs_hz"), STATE_NAME: ()}
+
+
+def _refuse_new_play_in_the_way(d: Path) -> None:
+    """Refuse where the next play's folder ``d`` holds a file of a name the loop writes there that is not the
+    loop's (a step cut short before ``play.json`` leaves the loop's own, which are written again)."""
+    if not d.is_dir():
+        return
+    for name, keys in NEW_PLAY_FILES.items():
+        path = d / name
+        if not path.exists():
+            continue
+        try:
+            if name.endswith(".csv"):
+                own = tuple(read_csv(path)) == keys
+            elif name.endswith(".json"):
+                own = set(keys) <= set(_read_json(path))
+            else:
+                with np.load(path) as state:
+                    own = set(state.files) == {"base_drive_v", "base_displacement_m"}
+        except (OSError, ValueError, LabError, KeyError):
+            own = False
+        if not own:
+            raise LabError(f"{path}: not a file the loop wrote (it writes play {d.name[4:]}'s {name} there): move it "
+                           "out of the play folder; nothing was written")
 
 
 def _copy_name(d: Path, suffix: str, raw: bytes) -> Path:

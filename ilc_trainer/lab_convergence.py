@@ -22,7 +22,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy import stats
 
 from ilc_trainer.lab_plan import SHORT
 
@@ -50,6 +49,8 @@ class PlayRecord:
 
 def trend(values: list[float]) -> tuple[float, float]:
     """Least-squares slope per play and the half-width of its 95 % interval (``inf`` below 3 values)."""
+    from scipy import stats
+
     y = np.asarray(values, dtype=float)
     n = y.size
     if n < 3:

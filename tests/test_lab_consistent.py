@@ -81,7 +81,7 @@ def campaign(run_dir, tmp_path, plant, n_plays, *, plant_after=None, change_afte
 MISTAKES = {
     # a sensitivity declared s x too high reads 1/s of the truth
     **{f"sensitivity x{s:g}{' no displacement' if not d else ''}": dict(force_gain=1 / s, displacement=d)
-       for s in (1.1, 1.25, 1.5, 0.8) for d in (True, False)},
+       for s in (1.1, 1.25, 1.5, 0.9, 0.7) for d in (True, False)},
     "one DAQ gain x0.8 on acceleration and displacement": dict(force_gain=0.8, displacement_gain=0.8),
     "one DAQ gain x0.7 on every channel": dict(force_gain=0.7, displacement_gain=0.7, loopback_gain=0.7),
     "AC-coupled accelerometer at 1 Hz": dict(highpass_hz=1.0, displacement=False),
@@ -119,7 +119,7 @@ def test_a_shaker_that_changes_is_never_called_converged_and_stays_within_the_st
     for k, (peak_m, _volts) in enumerate(written, start=1):
         assert peak_m <= STROKE_M * (1 + 1e-6) or k == 5, f"play {k}: {100 * peak_m:.2f} cm"
     after = [r for r in results[4:] if isinstance(r, dict)]
-    assert not any(r["measured"]["converged"] for r in after[:1])
+    assert not any(r["measured"]["converged"] for r in after)
 
 
 # -- the convergence rule itself ------------------------------------------------------------------
@@ -250,3 +250,17 @@ def test_the_open_loop_predictions_join_the_plan_once_the_refit_departs(run_dir)
         run.model.params, k_a_n_per_v=1.2 * run.model.params.k_a_n_per_v))
     lo, hi = region.bounds("k_a_n_per_v")
     assert lo == pytest.approx(0.95 * run.model.params.k_a_n_per_v) and hi == pytest.approx(1.2 * run.model.params.k_a_n_per_v)
+
+
+def test_a_users_file_in_the_next_play_folder_is_never_replaced(run_dir, tmp_path):
+    lab.init(run_dir)
+    plant = plant_for(run_dir, mismatch_pct=3, seed=11)
+    nxt = run_dir / "lab" / "play02"
+    nxt.mkdir()
+    (nxt / "drive.csv").write_text("time,volts\n0,0\n")  # the lab's own drive, saved where play 2 will go
+    with pytest.raises(lab.LabError, match="play02/drive.csv: not a file the loop wrote"):
+        lab.next_play(run_dir, recording(tmp_path / "d.csv", plant, drive_of(run_dir, 1)))
+    assert (nxt / "drive.csv").read_text() == "time,volts\n0,0\n"
+    assert not (run_dir / "lab" / "play01" / "measured.json").exists()
+    (nxt / "drive.csv").unlink()  # moved out: the step goes through
+    assert lab.next_play(run_dir, recording(tmp_path / "d.csv", plant, drive_of(run_dir, 1)))["next"]["play"] == 2
