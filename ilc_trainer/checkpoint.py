@@ -16,6 +16,7 @@ import io
 import json
 import math
 import re
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -274,7 +275,7 @@ def load(run_dir: Path, state: TrainerState, config: Config, n_samples: int | No
         raise CheckpointError(f"{path}: {what} changed since the checkpoint was written (its content hash "
                               "differs); resuming would mix two references: start afresh with --overwrite")
     iteration = _int(doc, "iteration", path)
-    unimproved = _int(doc, "unimproved", path)
+    unimproved = _int(doc, "unimproved", path) if "unimproved" in doc else None
     best_iteration = _int(doc, "best_iteration", path)
     best_rmse = _float(doc, "best_rmse_n", path, finite=iteration > 0)
     best_offset = _float(doc, "best_offset_n", path)
@@ -293,6 +294,12 @@ def load(run_dir: Path, state: TrainerState, config: Config, n_samples: int | No
         raise CheckpointError(f"{path}: damaged checkpoint: 'history' holds {len(history)} iterations and "
                               f"'iteration' is {iteration}; expected one entry per iteration, at most "
                               f"ilc.max_iterations = {config.ilc.max_iterations}")
+    if unimproved is None:
+        # Without the count a resumed run would stop later than an uninterrupted one and could hand out
+        # another best drive; the history holds every iteration's RMSE, so the count is recomputed from it.
+        unimproved = unimproved_from_history(history, config.ilc.min_improvement)
+        print(f"warning: {path}: the checkpoint has no 'unimproved' count; recomputed from its history as "
+              f"{unimproved}", file=sys.stderr)
     numpy_rng = doc.get("numpy_rng")
     try:
         probe = type(state.rng.bit_generator)()
@@ -327,6 +334,18 @@ def load(run_dir: Path, state: TrainerState, config: Config, n_samples: int | No
                                          mult if mult.size else None, steps_done)
     else:
         state.refine_state = None
+
+
+def unimproved_from_history(history: list[dict[str, Any]], min_improvement: float) -> int:
+    """The trainer's unimproved-iteration count after ``history``, replayed with its own rule
+    (:func:`ilc_trainer.algorithm.run`: an iteration improves when its RMSE is below the best so far
+    times ``1 - min_improvement``, and an improvement resets the count)."""
+    best, count = math.inf, 0
+    for entry in history:
+        value = float(entry["rmse_n"])
+        count = 0 if value < best * (1.0 - min_improvement) else count + 1
+        best = min(best, value)
+    return count
 
 
 def _diff_keys(a: Any, b: Any, prefix: str = "") -> set[str]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -331,6 +332,46 @@ def test_resume_reaches_the_same_result_as_an_uninterrupted_run(ci_run: tuple, t
     for key in ("rmse_n", "opr_pct", "offset_n", "best_iteration"):
         assert resumed[key] == doc[key]
     assert [h["rmse_n"] for h in resumed["history"]] == [h["rmse_n"] for h in doc["history"]]
+
+
+#: ci.yaml as the paper's loop (no refinement, which reaches the optimum at iteration 1 and never improves
+#: again), stopped by 2 unimproved iterations well before max_iterations
+UNIMPROVED_STOP = ["ilc.refine_steps=0", "ilc.offset_mode=random", "ilc.keep_initial=false", "ilc.min_improvement=0",
+                   "ilc.train.epochs=3", "output.rerun=off", "limits.max_slew_v_per_s=null",
+                   "ilc.max_iterations=10", "ilc.max_unimproved=2"]
+
+
+def test_resume_keeps_the_unimproved_count(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    """Interrupted one iteration before the unimproved stop, a resumed run stops where an uninterrupted
+    one does and hands out the same drive; so does a checkpoint without the count (recomputed, said so)."""
+    cfg = load_config(CI, UNIMPROVED_STOP)
+    full = algorithm.run(cfg)
+    stop = len(full.history)
+    assert full.extra["stop_reason"] == "2 iterations without improvement" and stop < cfg.ilc.max_iterations
+    k = stop - 1  # here the count is 1 (> 0): a resume that restarted it would run 2 more iterations
+    assert full.history[k - 1]["rmse_n"] >= full.history[k - 2]["best_rmse_n"]
+
+    def interrupt(state) -> None:
+        if state.iteration == k:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        algorithm.run(cfg, run_dir=tmp_path / "a", on_iteration=interrupt)
+    legacy = tmp_path / "b"
+    shutil.copytree(tmp_path / "a", legacy)
+    doc = json.loads((legacy / "checkpoint" / "state.json").read_text())
+    assert doc.pop("unimproved") == 1
+    (legacy / "checkpoint" / "state.json").write_text(json.dumps(doc))
+    capsys.readouterr()
+    for run_dir in (tmp_path / "a", legacy):
+        resumed = algorithm.run(cfg, run_dir=run_dir, resume=True)
+        assert len(resumed.history) == stop
+        assert resumed.extra["stop_reason"] == full.extra["stop_reason"]
+        assert [h["rmse_n"] for h in resumed.history] == [h["rmse_n"] for h in full.history]
+        np.testing.assert_array_equal(resumed.drive_v, full.drive_v)  # same process: bitwise
+        assert resumed.offset_n == full.offset_n
+    err = capsys.readouterr().err
+    assert err.count("no 'unimproved' count; recomputed from its history as 1") == 1 and str(legacy) in err
 
 
 def test_resume_without_a_checkpoint_and_a_different_config_are_errors(ci_run: tuple, tmp_path: Path,
