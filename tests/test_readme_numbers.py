@@ -137,3 +137,15 @@ def test_paper_protocol_table_is_the_scripts_table_of_its_results_file() -> None
     script = load_script("paper_protocol_stats")
     table = script.markdown_table(_json("docs/paper_protocol_stats.json"))
     assert table in README, "README: paste `python scripts/paper_protocol_stats.py --table` into the protocol section"
+
+
+def test_experiment_labels_name_their_configs_pace() -> None:
+    """'exp06 bouncing at 2 Hz' and the like name the pace of the config they stand for (Table 1)."""
+    import yaml
+
+    labels = re.findall(r"\b(exp\d\d) \(?(bouncing|walking) at (\d+(?:\.\d+)?) Hz", README)
+    assert labels, "README: no 'expNN bouncing/walking at N Hz' label found (the pattern is out of date?)"
+    for name, kind, pace in labels:
+        ref = yaml.safe_load((ROOT / "configs" / f"{name}.yaml").read_text())["reference"]
+        assert (ref["synthetic"], float(ref["pace_hz"])) == (kind, float(pace)), \
+            f"README calls {name} '{kind} at {pace} Hz'; configs/{name}.yaml has {ref['synthetic']} at {ref['pace_hz']} Hz"
