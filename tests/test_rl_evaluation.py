@@ -179,6 +179,29 @@ def test_rl_evaluate_prints_count_ci_and_kinds_and_rejects_bad_policies(capsys, 
     assert err.count("\n") == 1 and "no/such.zip" in err and "Traceback" not in err
 
 
+@pytest.mark.parametrize(("policy", "env_id", "split"), [
+    ("zero", "ShakerForceRL-v1", "validation"), ("zero", "ShakerForceRL-v1", "test"),
+    ("split_probe:policy", "ShakerForceRL-v1", "validation"), ("optimum", "ShakerForceWalking-v1", "validation")])
+def test_rl_evaluate_scores_the_split_it_is_given(policy, env_id, split, tmp_path, capsys, monkeypatch,
+                                                  fresh_cache) -> None:
+    """``--split`` is honoured for every policy kind: the summary names it and every scored seed is one of it."""
+    import sys
+    import types
+
+    probe = types.ModuleType("split_probe")
+    probe.policy = lambda obs: np.zeros(1)  # a MODULE:NAME policy (one observation -> one action)
+    monkeypatch.setitem(sys.modules, "split_probe", probe)
+    script = _script("rl_evaluate")
+    summary = tmp_path / "summary.json"
+    n = 2 if policy == "optimum" else 4  # the optimum solves one QP per reference
+    assert script.main(["--env", env_id, "--policy", policy, "--split", split, "--episodes", str(n),
+                        "--json", str(summary)]) == 0
+    assert f"{env_id} {split} split, {n} references" in capsys.readouterr().out
+    doc = json.loads(summary.read_text())
+    assert doc["split"] == split and len(doc["references"]) == n
+    assert all(seed in SPLIT_SEEDS[split] for _, seed in doc["references"]), doc["references"]
+
+
 def test_rl_evaluate_replaces_only_its_own_summary_and_names_a_bad_id(tmp_path, capsys, fresh_cache) -> None:
     script = _script("rl_evaluate")
     mine = tmp_path / "mine.json"
