@@ -572,6 +572,11 @@ def test_the_region_s_most_resonant_corner_is_not_refused_as_a_units_error(start
     from shaker_env.plant import SimulatedPlant
 
     run_dir, _ = started
+    # play 1 at a level where every corner keeps the stroke, so that it is the run's own drive (at 50 % it is
+    # re-solved with the binding corners as rows, which also lowers that corner's force)
+    shutil.rmtree(run_dir / "lab")
+    lab.init(run_dir, level=0.2)
+    assert not any("solved again" in r for r in lab.plays(lab.open_run(run_dir))[0]["reasons"])
     run = lab.open_run(run_dir)
     drive = drive_of(run_dir, 1)
     ref = np.std(run.model.simulate(drive).force_n)
