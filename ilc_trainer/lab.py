@@ -27,15 +27,19 @@ One ``lab next``, top to bottom (:func:`next_play`):
    ``lab init`` (a play only a shaker outside it explains is refused) and keep whichever predicts them better;
    with ``lab.train_network`` (trainer runs) also train the run's network on the measured plays and
    report its drive (:mod:`ilc_trainer.lab_network`);
-5. correct: one QP (:func:`shaker_env.qp.solve_qp`) from the measured state: the measured force and
-   displacement (scaled to full level) plus the model's response to the correction, under
-   ``|V| <= v_max`` and the predicted displacement within the stroke less ``stroke_margin_m``, ending
-   at rest, with the run-out the DAQ recorded as part of the horizon (target: no force);
+5. plan and correct: the planning set (:mod:`ilc_trainer.lab_plan`: the region, narrowed once a play confirmed
+   the refit, and where the refit departs from the identified shaker its open-loop predictions); one QP
+   (:func:`shaker_env.qp.solve_qp`) from the measured state: the measured force and displacement (scaled to
+   full level, Q-filtered: :func:`q_filtered`) plus the model's response to the correction, under
+   ``|V| <= v_max``, the slew bound, the predicted displacement within the stroke less ``stroke_margin_m``
+   and the planning set's binding predictions as robust rows, ending at rest, with the run-out the DAQ
+   recorded as part of the horizon (target: no force);
 6. choose the next level: up by ``max_level_step`` when the measurement confirmed the prediction and
-   the stroke held, else held (or lowered after a stroke excess), then lowered until the drive passes the
-   shared check (the voltage; the stroke on the loop's model and the plausibility corners), with the reason;
-7. write the play's files and the next play's drive and prediction (with the current model's optimum and
-   whether the loop has converged), then ``status.json``, ``report.md``, ``rmse_per_play.png`` and
+   the stroke held, else held (or lowered after a stroke excess, or to ``first_level`` after a change:
+   :mod:`ilc_trainer.lab_convergence`), then lowered until the drive passes the shared check (the voltage;
+   the stroke on the planning set), with the reason; the check runs before anything is written;
+7. write the play's files and the next play's drive and prediction (with the current model's optimum,
+   drift, change and whether the loop has converged), then ``status.json``, ``report.md``, ``rmse_per_play.png`` and
    ``lab.rrd`` (a ``play`` timeline).
 
 Plays belong to their run: nothing deletes or replaces a play; the measured DAQ file is copied into
