@@ -43,6 +43,12 @@ def lab_finished_run(tmp_path_factory):
     return finished_run(tmp_path_factory.mktemp("labrun"), LAB_CONFIG)
 
 
+@pytest.fixture
+def run_dir(lab_finished_run, tmp_path):
+    """A fresh copy of the shared lab run (no lab folder); test files may define their own."""
+    return copy_run(lab_finished_run, tmp_path / "run")
+
+
 def copy_run(src: Path, dst: Path, lab: dict[str, Any] | None = None) -> Path:
     """A fresh copy of a finished run (no lab folder); ``lab`` settings written into its ``config.yaml``."""
     import shutil

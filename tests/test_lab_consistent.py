@@ -8,26 +8,13 @@ import numpy as np
 import pytest
 from conftest import LAB_CONFIG, copy_run
 from scipy import signal
+from test_lab_safety import drive_of, plant_for
 
 from ilc_trainer import lab, lab_checks, lab_convergence, lab_plan
-from ilc_trainer.config import load_config
 from shaker_env.io import atomic_write_csv
 
 STROKE_M = 0.08
 V_MAX = 5.0
-
-
-@pytest.fixture
-def run_dir(lab_finished_run, tmp_path):
-    return copy_run(lab_finished_run, tmp_path / "run")
-
-
-def plant_for(run_dir, **spec):
-    return load_config(run_dir / "config.yaml").build_plant(spec)
-
-
-def drive_of(run_dir, k):
-    return np.genfromtxt(run_dir / "lab" / f"play{k:02d}" / "drive.csv", delimiter=",", names=True)["voltage_v"]
 
 
 def recording(path, plant, drive, *, force_gain=1.0, displacement_gain=1.0, loopback_gain=1.0,
