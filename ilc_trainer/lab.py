@@ -762,12 +762,15 @@ def _step(run: LabRun, history: list[dict[str, Any]], measured_path: Path) -> di
     # 4c: what the next play is planned on (ilc_trainer.lab_plan): the worst plausible reading, never the
     # refit alone (a sensitivity typo moves the refit and the measured state together)
     dep_name, dep_pct = lab_plan.departure(model.params, run.model.params)
-    departed = abs(dep_pct) > run.frozen("max_change_from_identified_pct")
+    threshold = run.frozen("max_change_from_identified_pct")
+    departed = abs(dep_pct) > threshold
+    reads_low = lab_plan.gain_reads_low(model.params, run.model.params, threshold)
     corroborated = disp_meas is not None or meas.loopback_v is not None  # the loopback's gain was checked
     region, region_why = lab_plan.next_region(run.model.params, _play_plan(run, _model_doc(d)).region, refit_info,
                                               level, corroborated, run.max_refit_pct)
-    plan = run.planning(region, model, departed)
-    metrics["departure"] = {"parameter": dep_name, "change_pct": dep_pct, "departed": departed}
+    plan = run.planning(region, model, reads_low)
+    metrics["departure"] = {"parameter": dep_name, "change_pct": dep_pct, "departed": departed,
+                            "planned_open_loop": reads_low}
     metrics["model_params_pct"] = {name: 100.0 * (getattr(model.params, name) / getattr(run.model.params, name) - 1.0)
                                    for name in lab_plan.SHORT}
     if departed:

@@ -12,8 +12,10 @@ prediction                     on
 =============================  ==========================================================================
 from the measured state        the loop's model (within the planned limit, the stroke less the margin)
 ``x_base + M (V - V_base)``    and the corners of the current region (within 0.999 of the stroke)
-open loop ``M V`` from rest    where the refit departs from the identified model by more than
-                               ``lab.max_change_from_identified_pct``: the identified model (the run's
+open loop ``M V`` from rest    where the refit's ``K_A`` is below the identified model's by more than
+                               ``lab.max_change_from_identified_pct`` (:func:`gain_reads_low`: what a sensor
+                               gain reading low shows; any parameter departing that far is reported, but
+                               only this can hide a stroke excess): the identified model (the run's
                                shaker file: if the sensors read low, the shaker is the one identified) and
                                the refit (within the planned limit: the margin covers their model error),
                                and the region's corners (0.999 of the stroke)
@@ -135,6 +137,14 @@ def departure(refit_params: ShakerParams, identified: ShakerParams) -> tuple[str
     changes = {n: 100.0 * (getattr(refit_params, n) / getattr(identified, n) - 1.0) for n in PERTURBED_FIELDS}
     name = max(changes, key=lambda n: abs(changes[n]))
     return name, changes[name]
+
+
+def gain_reads_low(refit_params: ShakerParams, identified: ShakerParams, threshold_pct: float) -> bool:
+    """Whether the refit's ``K_A`` is below the identified shaker's by more than ``threshold_pct``: what a sensor or
+    DAQ gain reading low would show (a gain scales the whole response, so the refit takes it into ``K_A`` alone).
+    Only then may the measured state understate the stroke; a gain reading high overstates it, and a change of
+    the dynamics' shape is the shaker's own, which the sensors measure as it is."""
+    return refit_params.k_a_n_per_v < identified.k_a_n_per_v * (1.0 - threshold_pct / 100.0)
 
 
 def departure_message(name: str, pct: float) -> str:
