@@ -296,7 +296,7 @@ def refit(run: LabRun, history: list[tuple[np.ndarray, np.ndarray]], current: Sh
     model_nrmse = _nrmse(run.model, history)
     # a fit no better than predicting no force at all (NRMSE 1) has learnt nothing about the shaker
     better = fit.nrmse < min(model_nrmse, 1.0)
-    return {"used": bool(better), "params": fit.params.to_dict(), "nrmse_fit": fit.nrmse,
+    return {"used": bool(better), "params": fit.params.to_dict(), "nrmse_fit": fit.nrmse, "sigma_rel": fit.sigma_rel,
             "nrmse_model": model_nrmse, "changes_pct": fit.changes_pct(nominal), "nfev": fit.nfev,
             "nrmse_unbounded": free_nrmse, "outside": outside}
 

@@ -635,6 +635,9 @@ class TimeFit:
     start_nrmse: float
     nrmse: float
     nfev: int
+    #: 1-sigma relative uncertainty of K_A, omega_A, xi_A, eps from the fit's Jacobian (white-residual
+    #: least-squares theory: a lower bound where the residual is correlated)
+    sigma_rel: dict[str, float] = dataclasses.field(default_factory=dict)
 
     def changes_pct(self, start: ShakerParams) -> dict[str, float]:
         """Relative change of each fitted parameter from ``start``, % (latency: change in ms)."""
@@ -715,7 +718,15 @@ def fit_time_domain(drives_v: Sequence[np.ndarray], forces_n: Sequence[np.ndarra
     cost = float(np.sqrt(np.mean(residuals(theta) ** 2)))
     if cost > start_cost:  # the descent never ends worse than where it started
         params, cost = start, start_cost
-    return TimeFit(params=params, start_nrmse=start_cost, nrmse=cost, nfev=nfev + int(res.nfev))
+    sigma: dict[str, float] = {}
+    jac = np.asarray(res.jac)[:, :4]  # the log-parameters: their sigma is the relative one
+    dof = max(jac.shape[0] - res.x.size, 1)
+    try:
+        cov = np.linalg.inv(jac.T @ jac) * float(res.fun @ res.fun) / dof
+        sigma = {name: float(np.sqrt(max(cov[i, i], 0.0))) for i, name in enumerate(PARAM_NAMES)}
+    except np.linalg.LinAlgError:
+        pass
+    return TimeFit(params=params, start_nrmse=start_cost, nrmse=cost, nfev=nfev + int(res.nfev), sigma_rel=sigma)
 
 
 # -- synthetic tests -----------------------------------------------------------------------------

@@ -251,3 +251,17 @@ def test_a_users_file_in_the_next_play_folder_is_never_replaced(run_dir, tmp_pat
     assert not (run_dir / "lab" / "play01" / "measured.json").exists()
     (nxt / "drive.csv").unlink()  # moved out: the step goes through
     assert lab.next_play(run_dir, recording(tmp_path / "d.csv", plant, drive_of(run_dir, 1)))["next"]["play"] == 2
+
+
+def test_the_refit_reports_its_uncertainty_and_the_region_narrows_to_at_least_its_floor(run_dir):
+    """The narrowed region is +-max(3 sigma, REGION_MIN_PCT): sigma from the refit's Jacobian, widened past the floor
+    where the plays pin the shaker down poorly."""
+    run = lab.open_run(run_dir)
+    refit = {"used": True, "params": run.model.params.to_dict(), "nrmse_fit": 0.01,
+             "sigma_rel": {"k_a_n_per_v": 0.001, "omega_a_rad_s": 0.03, "xi_a": 0.0, "epsilon_rad_s": 0.0}}
+    start = lab_plan.initial_region(run.model.params, 25.0)
+    region, why = lab_plan.next_region(run.model.params, start, refit, 0.5, True, 25.0)
+    assert region.half_width_pct == pytest.approx(9.0) and "narrowed" in why  # 3 x 3 %
+    refit["sigma_rel"] = {"k_a_n_per_v": 0.001}
+    region, _ = lab_plan.next_region(run.model.params, start, refit, 0.5, True, 25.0)
+    assert region.half_width_pct == pytest.approx(lab_plan.REGION_MIN_PCT)
