@@ -212,13 +212,14 @@ def references_bootstrap(scores: np.ndarray, statistic: str, reps: int = 10_000,
 
 
 def agents_eval_tables(doc: dict, reps: int = 10_000, seed: int = 0,
-                       baseline: tuple[str, str] = ("ShakerForceRL-v1", "test")) -> dict[str, dict[str, Any]]:
+                       baseline: tuple[str, str] | None = None) -> dict[str, dict[str, Any]]:
     """``{"ENV SPLIT": {row: stats}}`` of a ``scripts/rl_agents_eval.py`` results document.
 
     A row with >= 2 seeds gets :func:`row_statistics` (seeds x refs intervals); a row with one seed the
     bootstrap over references (``interval``: ``"references only (1 seed)"``). ``baseline_mean``: the
     same agents' mean on ``baseline`` (id, split), where the document holds it, so a drop is read on the
-    same agents.
+    same agents; by default each row's own training id's ``test`` split (its runs' ``train_env``, else
+    ``ShakerForceRL-v1``), so an agent trained on ``-v2`` is read against its own test score.
 
     Raises:
         ReportInputError: naming the row, id and split, for seeds scored on different references.
@@ -246,10 +247,12 @@ def agents_eval_tables(doc: dict, reps: int = 10_000, seed: int = 0,
                          "mean_ci95": list(mean_ci), "iqm": point, "iqm_ci95": list(iqm_ci),
                          "interval": "references only (1 seed)"}
             stats["seed_ids"] = seeds
+            own = baseline or (next((r.get("train_env") for r in sub if r["method"] == name and r.get("train_env")),
+                                    "ShakerForceRL-v1"), "test")
             base = {r["seed"]: r["mean_score"] for r in runs
-                    if (r["env_id"], r["split"]) == baseline and r["method"] == name}
-            if (env, split) != baseline and all(s in base for s in seeds):
-                stats["baseline"] = f"{baseline[0]} {baseline[1]}"
+                    if (r["env_id"], r["split"]) == own and r["method"] == name}
+            if (env, split) != own and all(s in base for s in seeds):
+                stats["baseline"] = f"{own[0]} {own[1]}"
                 stats["baseline_mean"] = float(np.mean([base[s] for s in seeds]))
             table[name] = stats
         out[f"{env} {split}"] = table

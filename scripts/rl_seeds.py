@@ -31,6 +31,11 @@ ROWS: dict[str, list[str]] = {
                   "--eval-every", "20480"],
     "ppo_lowstd": ["--algos", "ppo", "--hyperparams", "ppo=configs/rl/ppo_lowstd.yaml", "--tag", "ppo_lowstd",
                    "--eval-every", "20480"],
+    "ppo_long": ["--algos", "ppo", "--hyperparams", "ppo=configs/rl/ppo_long.yaml", "--tag", "ppo_long",
+                 "--eval-every", "40960"],
+    # the same trial trained (and selected on validation) on the -v2 references: --env overrides COMMON's
+    "ppo_long_v2": ["--env", "ShakerForceRL-v2", "--algos", "ppo", "--hyperparams", "ppo=configs/rl/ppo_long.yaml",
+                    "--tag", "ppo_long_v2", "--eval-every", "40960"],
     "sac": ["--algos", "sac", "--eval-every", "sac=8000"],
     "sac_tuned": ["--algos", "sac", "--hyperparams", "sac=configs/rl/sac_tuned.yaml", "--tag", "sac_tuned",
                   "--eval-every", "sac=8000"],

@@ -101,10 +101,10 @@ def test_the_shipped_optima_cover_both_splits_and_equal_a_fresh_solve(env_id, fr
             assert shipped == pytest.approx(fresh, rel=score.SCORE_TOLERANCE), (split, kind, seed)
 
 
-#: the single-kind ids' -v2 validation/test optima ship (rl_optimum_v2.json), and their test_plant optima
-#: (rl_optimum_v1_test_plant.json, rl_optimum_v2_test_plant.json); the paper and RL ids' (400 references of 10-20 s
-#: per split, ~6 s each) are solved when first scored and cached, as ShakerForcePaper-v1's
-_SOLVED_WHEN_SCORED = ("ShakerForcePaper", "ShakerForceRL")
+#: the -v2 validation/test optima of the single-kind and RL ids ship (rl_optimum_v2.json), and their test_plant
+#: optima (rl_optimum_v1_test_plant.json, rl_optimum_v2_test_plant.json); the paper ids' (400 references of 20 s
+#: at 1 ms per split) are solved when first scored and cached, as ShakerForcePaper-v1's
+_SOLVED_WHEN_SCORED = ("ShakerForcePaper",)
 SHIPPED_V2 = [(v.id, split) for v in VARIANTS_V2 for split in ("validation", "test")
               if not v.id.startswith(_SOLVED_WHEN_SCORED)] + [
     (v.id, "test_plant") for v in ALL_VARIANTS if not v.id.startswith(_SOLVED_WHEN_SCORED)]

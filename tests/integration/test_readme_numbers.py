@@ -162,10 +162,24 @@ def test_rl_leaderboard_is_its_results_file_and_the_pages_quote_it() -> None:
     assert board == script.leaderboard(doc), \
         "results/rl_leaderboard.md: regenerate it with scripts/rl_baselines.py --from-json"
     rows = [line for line in board.splitlines() if line.startswith("| ") and not line.startswith("| method")]
-    for prefix in ("| zero drive", "| BC (", "| PPO (`configs/rl/ppo.yaml`)", "| ppo_lowstd (", "| sac_tuned ("):
+    for prefix in ("| zero drive", "| BC (", "| PPO (`configs/rl/ppo.yaml`)", "| ppo_lowstd (", "| ppo_long (", "| sac_tuned ("):
         row = next(line for line in rows if line.startswith(prefix))
         for name, cells in _rows(prefix, PAGES):
             assert cells == _cells(row), (name, prefix)
+
+
+def test_rl_agents_tables_are_rows_of_the_rl_report() -> None:
+    """The kept agents' tables (shifted plant, -v2) quote ``results/rl_report.md`` (scripts/rl_report.py --agents-eval),
+    and the -v2 leaderboard's row its ``results/rl_leaderboard_v2.md``."""
+    written = set((RESULTS / "rl_report.md").read_text().splitlines())
+    row = re.compile(r"^\| [a-z_0-9]+ \| \d+(, \d+)* \| ")  # "| ppo_long | 0, 1, 2, 3, 4 | ..."
+    quoted = [(name, line) for name, text in PAGES.items() for line in text.splitlines() if row.match(line)]
+    assert len(quoted) >= 20
+    for name, line in quoted:
+        assert line in written, f"{name}: not a row of results/rl_report.md (rerun scripts/rl_report.py): {line}"
+    board = set((RESULTS / "rl_leaderboard_v2.md").read_text().splitlines())
+    v2 = [line for text in PAGES.values() for line in text.splitlines() if line.startswith("| ppo_long_v2 (")]
+    assert v2 and all(line in board for line in v2)
 
 
 def test_drive_limits_table_matches_its_results_file() -> None:

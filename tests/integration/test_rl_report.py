@@ -177,6 +177,11 @@ def test_the_agents_eval_tables_pair_each_row_with_the_same_agents_baseline(tmp_
     assert b["interval"] == "references only (1 seed)" and "baseline_mean" not in b  # seed 1 has no test run
     assert b["mean_ci95"][0] < b["mean"] < b["mean_ci95"][1]
     assert "baseline_mean" not in tables["E-v1 test"]["a"]
+    # by default a row is read against its own training id's test split: an agent trained on -v2 against -v2's
+    v2 = [{"method": "c", "seed": s, "env_id": env, "split": "test", "train_env": "E-v2", "mean_score": float(v.mean()),
+           "scores": list(v)} for env, m in (("E-v2", test), ("E-v1", plant)) for s, v in zip((3, 4), m)]
+    c = report.agents_eval_tables({"runs": v2}, reps=200)["E-v1 test"]["c"]
+    assert c["baseline"] == "E-v2 test" and c["baseline_mean"] == pytest.approx(test.mean())
     runs[1]["scores"] = runs[1]["scores"][:10]
     with pytest.raises(report.ReportInputError, match="^E-v1 test: row a: its seeds were scored on different"):
         report.agents_eval_tables({"runs": runs}, reps=50)
