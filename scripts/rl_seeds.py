@@ -23,7 +23,9 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-COMMON = ["--env", "ShakerForceRL-v1", "--threads", "1"]
+COMMON = ["--threads", "1"]
+#: the id a row trains on, where it is not ShakerForceRL-v1
+ROW_ENV: dict[str, str] = {"ppo_long_v2": "ShakerForceRL-v2"}
 #: each row's rl_baselines.py flags (those of its committed results/rl_runs_*.json commands)
 ROWS: dict[str, list[str]] = {
     "ppo": ["--algos", "ppo", "--timesteps", "ppo=327680", "--eval-every", "ppo=20480"],
@@ -33,8 +35,8 @@ ROWS: dict[str, list[str]] = {
                    "--eval-every", "20480"],
     "ppo_long": ["--algos", "ppo", "--hyperparams", "ppo=configs/rl/ppo_long.yaml", "--tag", "ppo_long",
                  "--eval-every", "40960"],
-    # the same trial trained (and selected on validation) on the -v2 references: --env overrides COMMON's
-    "ppo_long_v2": ["--env", "ShakerForceRL-v2", "--algos", "ppo", "--hyperparams", "ppo=configs/rl/ppo_long.yaml",
+    # the same trial trained (and selected on validation) on the -v2 references (ROW_ENV)
+    "ppo_long_v2": ["--algos", "ppo", "--hyperparams", "ppo=configs/rl/ppo_long.yaml",
                     "--tag", "ppo_long_v2", "--eval-every", "40960"],
     "sac": ["--algos", "sac", "--eval-every", "sac=8000"],
     "sac_tuned": ["--algos", "sac", "--hyperparams", "sac=configs/rl/sac_tuned.yaml", "--tag", "sac_tuned",
@@ -80,7 +82,8 @@ def command(row: str, seed: int, results: Path) -> list[str]:
     out = results / f"rl_runs_{row}_s{seed}"
     if out.is_absolute() and out.is_relative_to(ROOT):
         out = out.relative_to(ROOT)  # run from ROOT: the command recorded in the results reads as the docs' ones
-    return [sys.executable, "scripts/rl_baselines.py", *COMMON, *ROWS[row], "--seeds", str(seed),
+    env = ROW_ENV.get(row, "ShakerForceRL-v1")
+    return [sys.executable, "scripts/rl_baselines.py", "--env", env, *COMMON, *ROWS[row], "--seeds", str(seed),
             "--out", str(out), "--save-agents", f"runs/rl_{row}"]
 
 
