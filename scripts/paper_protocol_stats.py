@@ -776,18 +776,10 @@ def _weights(size: dict[str, Any]) -> int:
     return int(size["n_inputs"] * size["hidden"] + 2 * size["hidden"] + 1)
 
 
-def cpu_estimate(results: dict[str, Any], name: str, variant: str, repeats: int = 5) -> dict[str, Any] | None:
-    """A rough CPU-hours estimate of ``repeats`` runs of ``variant`` on ``name`` not measured yet: the
-    variant's own measured CPU per run where some ran, else the mean wall of the config's ``paper`` runs (at
-    nice 19 on the shared machine: above their CPU) scaled by the training work, weights x buffer rows,
-    against the ``paper`` size (an overestimate where the simulation, which does not scale, dominates)."""
-    r = results.get(name, {}).get(variant) or {}
-    todo = repeats - int(r.get("n_repeats") or 0)
-    if todo <= 0:
-        return None
-    cpu = [x.get("cpu_s") for x in r.get("repeats", []) if x.get("cpu_s")]
-    if cpu:
-        return {"cpu_h": todo * float(np.mean(cpu)) / 3600.0, "repeats": todo, "basis": "this variant's CPU per run"}
+def _modelled_run_s(results: dict[str, Any], name: str, variant: str) -> tuple[float, float] | None:
+    """``(seconds, factor)``: one run of ``variant`` on ``name`` as the mean wall of the config's ``paper`` runs
+    scaled by ``factor``, the training work (weights x buffer rows) against the ``paper`` size; ``None``
+    without ``paper`` runs."""
     base = results.get(name, {}).get("paper") or {}
     walls = [w for w in base.get("run_wall_s", []) if w]
     if not walls or "size" not in base:
@@ -801,8 +793,45 @@ def cpu_estimate(results: dict[str, Any], name: str, variant: str, repeats: int 
             size[k.removeprefix("ilc.")] = int(v)
     size["n_inputs"] = 3 * size["m"] // size["decimation"]
     factor = _weights(size) * size["buffer_size"] / (_weights(base["size"]) * base["size"]["buffer_size"])
-    return {"cpu_h": todo * float(np.mean(walls)) * factor / 3600.0, "repeats": todo, "factor": factor,
-            "basis": "the paper runs' wall per run x training work (weights x buffer rows) against theirs"}
+    return float(np.mean(walls)) * factor, factor
+
+
+def _measured_cpu_s(results: dict[str, Any], name: str, variant: str) -> float | None:
+    """The mean measured CPU seconds of one run of ``variant`` on ``name``, or ``None`` if none was measured."""
+    cpu = [x.get("cpu_s") for x in (results.get(name, {}).get(variant) or {}).get("repeats", []) if x.get("cpu_s")]
+    return float(np.mean(cpu)) if cpu else None
+
+
+def cpu_estimate(results: dict[str, Any], name: str, variant: str, repeats: int = 5) -> dict[str, Any] | None:
+    """A rough CPU-hours estimate of ``repeats`` runs of ``variant`` on ``name`` not measured yet: the
+    variant's own measured CPU per run where some ran, else the mean wall of the config's ``paper`` runs (at
+    nice 19 on the shared machine: above their CPU) scaled by the training work, weights x buffer rows,
+    against the ``paper`` size (an overestimate where the simulation, which does not scale, dominates).
+    Where the variant was measured on other configs, that model is corrected by its error there
+    (``calibration``: measured CPU over modelled seconds per run, averaged over those configs)."""
+    r = results.get(name, {}).get(variant) or {}
+    todo = repeats - int(r.get("n_repeats") or 0)
+    if todo <= 0:
+        return None
+    measured = _measured_cpu_s(results, name, variant)
+    if measured is not None:
+        return {"cpu_h": todo * measured / 3600.0, "repeats": todo, "basis": "this variant's CPU per run"}
+    model = _modelled_run_s(results, name, variant)
+    if model is None:
+        return None
+    run_s, factor = model
+    out = {"cpu_h": todo * run_s / 3600.0, "repeats": todo, "factor": factor,
+           "basis": "the paper runs' wall per run x training work (weights x buffer rows) against theirs"}
+    ratios = []
+    for other in results:
+        cpu, other_model = _measured_cpu_s(results, other, variant), _modelled_run_s(results, other, variant)
+        if other != name and cpu is not None and other_model is not None:
+            ratios.append(cpu / other_model[0])
+    if ratios:
+        out["calibration"] = float(np.mean(ratios))
+        out["cpu_h"] *= out["calibration"]
+        out["basis"] += ", corrected by the variant's measured CPU over that model on other configs"
+    return out
 
 
 def _estimate_text(results: dict[str, Any], name: str, variant: str) -> str:

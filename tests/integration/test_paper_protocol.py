@@ -536,6 +536,8 @@ def test_the_ladder_figure_is_drawn_and_never_replaces_a_foreign_file(tmp_path: 
 def test_cpu_estimates_scale_the_paper_runs_by_the_training_work() -> None:
     stats = _stats_script()
     results = json.loads((ROOT / "results" / "paper_protocol_stats.json").read_text())["results"]
+    results = {name: {v: e for v, e in entries.items() if v in ("paper", "cumulative")}  # nothing else measured yet
+               for name, entries in results.items()}
     walls = [w for w in results["exp13"]["paper"]["run_wall_s"] if w]
     per_run_h = float(np.mean(walls)) / 3600.0
     assert stats.cpu_estimate(results, "exp13", "raw_error")["cpu_h"] == pytest.approx(5 * per_run_h)
@@ -548,3 +550,8 @@ def test_cpu_estimates_scale_the_paper_runs_by_the_training_work() -> None:
     assert stats.cpu_estimate(done, "exp13", "raw_error") == {"cpu_h": 3 * 450.0 / 3600.0, "repeats": 3,
                                                               "basis": "this variant's CPU per run"}
     assert stats.cpu_estimate(done, "exp13", "raw_error", repeats=2) is None
+    # measured on one config, the model is corrected on another by its error on the first
+    model_s = per_run_h * 3600.0  # exp13's modelled seconds per raw_error run: its paper runs' mean wall
+    calibrated = stats.cpu_estimate({**done, "exp11": results["exp11"]}, "exp11", "raw_error")
+    assert calibrated["calibration"] == pytest.approx(450.0 / model_s)
+    assert calibrated["cpu_h"] == pytest.approx(stats.cpu_estimate(results, "exp11", "raw_error")["cpu_h"] * 450.0 / model_s)
