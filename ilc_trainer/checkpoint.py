@@ -147,6 +147,22 @@ def _member(folder: Path, doc: dict[str, Any], key: str, pattern: re.Pattern[str
     return target
 
 
+def progress(run_dir: Path) -> dict[str, Any] | None:
+    """How far an unfinished run got, from its last checkpoint's ``state.json`` alone (no network or arrays
+    read): ``iterations``, ``best_iteration``, ``best_rmse_n`` and each iteration's ``rmse_n``; ``None``
+    where there is no readable checkpoint."""
+    path = checkpoint_dir(run_dir) / "state.json"
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        if not isinstance(doc, dict):
+            return None
+        history = _history(doc, path)
+        return {"iterations": _int(doc, "iteration", path), "best_iteration": _int(doc, "best_iteration", path),
+                "best_rmse_n": _float(doc, "best_rmse_n", path), "rmse_n": [float(h["rmse_n"]) for h in history]}
+    except (OSError, ValueError, CheckpointError):  # absent, half-written or damaged: nothing to report
+        return None
+
+
 def _history(doc: dict[str, Any], path: Path) -> list[dict[str, Any]]:
     history = doc.get("history")
     if not isinstance(history, list):

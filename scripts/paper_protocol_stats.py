@@ -593,13 +593,18 @@ def run_variant(config_path: str, variant: str, repeats: int, epochs: int, runs_
             atomic_write_json(Path(t.run_dir) / CPU_FILE, {"cpu_s": time.process_time() - c0, "note": CPU_NOTE,
                                                               "machine": machine()})
         ran[t.key] = outcome
-    records, missing = [], []
+    from ilc_trainer import checkpoint  # torch: only where runs are read, not for --table
+
+    records, missing, in_progress = [], [], []
     for t in tasks:
         outcome = ran.get(t.key)
         if outcome is None:
             rec = comparison.finished(t)
             if rec is None:
                 missing.append(t.repeat)
+                got = checkpoint.progress(Path(t.run_dir))
+                if got is not None:  # cut short or still running: how far it got, apart from the statistics
+                    in_progress.append({"repeat": t.repeat, **got})
                 continue
             outcome = comparison.Outcome(t, "reused", 0.0, metrics=dict(rec.get("metrics") or {}))
         records.append(repeat_record(t, outcome))
@@ -615,6 +620,7 @@ def run_variant(config_path: str, variant: str, repeats: int, epochs: int, runs_
             "rollout_clamp": ilc.rollout_clamp, "error_reference": ilc.error_reference,
             "offset_center": ilc.offset_center, "stop_rule": rule,
             "n_repeats": len(ok), "n_failed": len(records) - len(ok), "missing_repeats": missing,
+            "in_progress": in_progress,
             "cpu_s_this_call": time.process_time() - t0,
             "run_wall_s": [r.get("wall_s") for r in ok],
             "cpu_h": sum(cpu) / 3600.0 if cpu and None not in cpu else None, "size": entry_size(tasks[0]),
@@ -844,8 +850,16 @@ def _entry_status(r: dict[str, Any]) -> str:
     if r.get("derived"):
         return f"{r['n_repeats']} repeats, {r['derived']}"
     cpu = "" if r.get("cpu_h") is None else f", {r['cpu_h']:.2f} CPU-h"
-    missing = f" (repeats {', '.join(map(str, r['missing_repeats']))} not yet run)" if r.get("missing_repeats") else ""
-    return f"{r['n_repeats']} repeats{cpu}{missing}"
+    started = {p["repeat"]: p for p in r.get("in_progress") or []}
+    missing = [k for k in r.get("missing_repeats") or [] if k not in started]
+    text = f"{r['n_repeats']} repeats{cpu}"
+    if started:
+        text += "; unfinished: " + "; ".join(
+            f"repeat {k} at iteration {p['iterations']}, best {p['best_rmse_n']:.2f} N at iteration "
+            f"{p['best_iteration']} (iteration 1: {p['rmse_n'][0]:.2f} N)" for k, p in sorted(started.items()) if p["rmse_n"])
+    if missing:
+        text += f" (repeats {', '.join(map(str, missing))} not yet run)"
+    return text
 
 
 def ladder_table(results: dict[str, Any]) -> list[str]:

@@ -197,3 +197,19 @@ def test_only_the_temporaries_of_an_interrupted_write_are_removed(tmp_path: Path
         p.write_text("x")
     assert checkpoint.remove_stale_temporaries(tmp_path) == [stale]
     assert not stale.exists() and all(p.exists() for p in kept)
+
+
+def test_progress_reads_how_far_a_run_got_and_nothing_from_a_damaged_one(file_run: tuple, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    shutil.copytree(file_run[0], out)
+    metrics = json.loads((out / "metrics.json").read_text())
+    got = checkpoint.progress(out)
+    assert got is not None and got["iterations"] == len(got["rmse_n"]) >= 1
+    # the iterations and the best iteration the run itself reported, the best RMSE that iteration's
+    assert (got["iterations"], got["best_iteration"]) == (metrics["n_iterations"], metrics["best_iteration"])
+    assert got["rmse_n"][got["best_iteration"] - 1] == pytest.approx(got["best_rmse_n"])
+    _tamper_state(out, lambda doc: {**doc, "history": "not a list"})
+    assert checkpoint.progress(out) is None
+    _tamper_state(out, [1, 2])
+    assert checkpoint.progress(out) is None
+    assert checkpoint.progress(tmp_path / "absent") is None

@@ -555,3 +555,13 @@ def test_cpu_estimates_scale_the_paper_runs_by_the_training_work() -> None:
     calibrated = stats.cpu_estimate({**done, "exp11": results["exp11"]}, "exp11", "raw_error")
     assert calibrated["calibration"] == pytest.approx(450.0 / model_s)
     assert calibrated["cpu_h"] == pytest.approx(stats.cpu_estimate(results, "exp11", "raw_error")["cpu_h"] * 450.0 / model_s)
+
+
+def test_an_entrys_status_says_how_far_its_unfinished_repeats_got() -> None:
+    stats = _stats_script()
+    entry = {"n_repeats": 3, "cpu_h": 1.25, "missing_repeats": [1, 4],
+             "in_progress": [{"repeat": 4, "iterations": 17, "best_iteration": 16, "best_rmse_n": 13.0,
+                              "rmse_n": [15.14] + [16.0] * 14 + [13.0, 14.71]}]}
+    assert stats._entry_status(entry) == ("3 repeats, 1.25 CPU-h; unfinished: repeat 4 at iteration 17, best 13.00 N "
+                                          "at iteration 16 (iteration 1: 15.14 N) (repeats 1 not yet run)")
+    assert stats._entry_status({**entry, "in_progress": []}).endswith("(repeats 1, 4 not yet run)")
