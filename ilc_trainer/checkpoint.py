@@ -153,7 +153,7 @@ def progress(run_dir: Path) -> dict[str, Any] | None:
     where there is no readable checkpoint."""
     path = checkpoint_dir(run_dir) / "state.json"
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
+        doc = read_json(path)
         if not isinstance(doc, dict):
             return None
         history = _history(doc, path)
