@@ -850,13 +850,13 @@ def _entry_status(r: dict[str, Any]) -> str:
     if r.get("derived"):
         return f"{r['n_repeats']} repeats, {r['derived']}"
     cpu = "" if r.get("cpu_h") is None else f", {r['cpu_h']:.2f} CPU-h"
-    started = {p["repeat"]: p for p in r.get("in_progress") or []}
+    started = {p["repeat"]: p for p in r.get("in_progress") or [] if p.get("rmse_n")}  # no iteration yet: not run
     missing = [k for k in r.get("missing_repeats") or [] if k not in started]
     text = f"{r['n_repeats']} repeats{cpu}"
     if started:
         text += "; unfinished: " + "; ".join(
             f"repeat {k} at iteration {p['iterations']}, best {p['best_rmse_n']:.2f} N at iteration "
-            f"{p['best_iteration']} (iteration 1: {p['rmse_n'][0]:.2f} N)" for k, p in sorted(started.items()) if p["rmse_n"])
+            f"{p['best_iteration']} (iteration 1: {p['rmse_n'][0]:.2f} N)" for k, p in sorted(started.items()))
     if missing:
         text += f" (repeats {', '.join(map(str, missing))} not yet run)"
     return text
