@@ -14,8 +14,7 @@ iteration's, no refinement, a plain FIFO, 3.7 V, 7 unimproved iterations, Matlab
 ``assessment: clipped``, Table 2's goal 0.01 and max_fail 500; :data:`PINNED`: no slew bound) at its own
 (fast) network and buffer size (:data:`SIZE_KEYS` are kept from the config); ``--epochs`` caps the epochs
 (Table 2: 10 000) and is written next to every number. Variants (:data:`VARIANTS`) change one reading of
-the paper each, or one rung of the size ladder (:data:`SIZE_LADDER`; the paper's own size, :data:`PAPER_SIZE`,
-needs a GPU). The ``cumulative`` counter needs no runs: it is derived from the ``paper`` runs
+the paper each, or one rung of the size ladder (:data:`SIZE_LADDER`, up to the paper's own size). The ``cumulative`` counter needs no runs: it is derived from the ``paper`` runs
 (:func:`derive_cumulative`, labelled so). Each finished run's CPU seconds are kept in its directory
 (:data:`CPU_FILE`) and summed per entry (``cpu_h``).
 
@@ -49,6 +48,7 @@ from shaker_run.config import load_config  # noqa: E402
 from shaker_run.figures import convergence_slopes, improving_mask  # noqa: E402
 from shaker_sweep import comparison  # noqa: E402
 
+GENERATOR = "scripts/paper_protocol_stats.py"
 #: the configs, in the order they run (ci first: the cheapest)
 CONFIGS: dict[str, str] = {"ci": "configs/ci.yaml", "exp13": "configs/exp13.yaml",
                            "exp11": "configs/exp11.yaml", "exp06": "configs/exp06.yaml"}
@@ -76,6 +76,9 @@ VARIANTS: dict[str, list[str]] = {
     "buffer_paper_iters": [],                                 # ilc.buffer_size per config: BUFFER_PAPER_ITERS
     "size_300_128": ["ilc.m=500", "ilc.decimation=5", "ilc.hidden=128"],  # 3 x 500 / 5 = 300 inputs
     "size_750_250": ["ilc.m=500", "ilc.decimation=2", "ilc.hidden=250"],  # 3 x 500 / 2 = 750 inputs
+    # the paper's own size (Table 4): 1500 inputs, 500 hidden, k = 50 000; on the config's device (the CPU
+    # here: slow, not wrong), or on a GPU with --set ilc.device=cuda
+    "size_1500_500": ["ilc.m=500", "ilc.decimation=1", "ilc.hidden=500", "ilc.buffer_size=50000"],
 }
 #: the paper's training buffer length k (Table 4), points
 PAPER_BUFFER_POINTS = 50_000
@@ -84,17 +87,13 @@ PAPER_BUFFER_POINTS = 50_000
 #: (:func:`buffer_for_paper_iterations` on the config's ``paper`` runs; a test keeps the two equal). Fixed
 #: here, not computed at run time: a run directory is reused only while its config is unchanged.
 BUFFER_PAPER_ITERS: dict[str, int] = {"exp13": 60_400, "exp11": 53_700}
-#: the size ladder's rungs in order (issue 30, item 3): (variant, label); the last, the paper's own size,
-#: needs a CUDA GPU (not measured here: PAPER_SIZE)
+#: the size ladder's rungs in order (issue 30, item 3): (variant, label); the last is the paper's own size,
+#: run on the config's device (a GPU with --set ilc.device=cuda makes it faster, not different)
 SIZE_LADDER: tuple[tuple[str, str], ...] = (("paper", "(a) the config's size"),
                                             ("buffer_paper_iters", "(b) buffer holding the paper's iterations"),
                                             ("size_300_128", "(c) 300 inputs, 128 hidden"),
-                                            ("size_750_250", "(c) 750 inputs, 250 hidden"))
-#: the ladder's top rung, the paper's 1500-500-1 with k = 50 000 on a GPU
-PAPER_SIZE: dict[str, Any] = {
-    "label": "(d) the paper's 1500-500-1, k = 50 000",
-    "overrides": ["ilc.m=500", "ilc.decimation=1", "ilc.hidden=500", "ilc.buffer_size=50000", "ilc.device=cuda"],
-    "status": "not measured: needs a CUDA GPU (ilc.device=cuda); none was lent to this task"}
+                                            ("size_750_250", "(c) 750 inputs, 250 hidden"),
+                                            ("size_1500_500", "(d) the paper's 1500-500-1, k = 50 000"))
 #: the configs the ladder is to be run on (>= 5 repeats per rung; issue 30, item 3)
 LADDER_CONFIGS: tuple[str, ...] = ("exp13", "exp11")
 #: the configs each open reading is to be run on (>= 5 repeats each; issue 30, item 4)
@@ -104,6 +103,9 @@ OPEN_READINGS: dict[str, tuple[str, ...]] = {v: ("exp13", "exp11") for v in
 DEFINITIONS: dict[str, str] = {
     "best_rmse_n": "lowest iteration RMSE of a run (as assessed: ilc.assessment), N",
     "best_iteration": "iteration of that RMSE (the first, if tied), 1-based",
+    "first_rmse_n": "RMSE of iteration 1 (the first network's drive, as assessed), N; the paper's rows give it as "
+                    "Fig. 16 draws the loop, a straight descent to the best (paper_first_rmse: Table 5 RMSE + "
+                    "|Table 7 slope| x (best iteration - 1), from means of 10 repeats: an approximation)",
     "rmse_slope_n_per_it": "least-squares slope of RMSE against iteration over all iterations of a run, N/it",
     "rmse_slope_improving_n_per_it": "least-squares slope of RMSE against iteration over the successively "
                                      "improving iterations only (each one below every earlier one, the first "
@@ -196,7 +198,16 @@ def paper_row(exp: int) -> dict[str, Any]:
     """One experiment's Table 5 and Table 7 values, with where they come from."""
     rmse_n, opr, it, slope, opr_slope = PAPER_ROWS[exp]
     return {"source": f"Table 5 and Table 7, row Exp {exp}", "rmse_n": rmse_n, "opr_pct": opr,
-            "best_iteration": it, "rmse_slope_n_per_it": slope, "opr_slope_pct_per_it": opr_slope}
+            "best_iteration": it, "rmse_slope_n_per_it": slope, "opr_slope_pct_per_it": opr_slope,
+            "first_rmse_n": paper_first_rmse(exp)}
+
+
+def paper_first_rmse(exp: int) -> float:
+    """The paper's iteration-1 RMSE, N, as its Fig. 16 draws the loop (a straight descent to the best):
+    Table 5's RMSE + |Table 7's slope| x (Table 5's best iteration - 1). From means of 10 repeats, so an
+    approximation of the mean first RMSE, not a measurement."""
+    rmse_n, _, it, slope, _ = PAPER_ROWS[exp]
+    return rmse_n + abs(slope) * (it - 1.0)
 
 
 # -- the i.i.d. reference: what the stop rule alone gives -----------------------------------------------
@@ -403,7 +414,7 @@ def run_statistics(rmse_n: Sequence[float]) -> dict[str, float | None]:
     """One run's best RMSE, best iteration and both RMSE slopes (:data:`DEFINITIONS`)."""
     r = np.asarray(rmse_n, dtype=float)
     slopes = convergence_slopes([{"iteration": i + 1, "rmse_n": float(v)} for i, v in enumerate(r)])
-    return {"best_rmse_n": float(r.min()), "best_iteration": int(np.argmin(r)) + 1,
+    return {"best_rmse_n": float(r.min()), "best_iteration": int(np.argmin(r)) + 1, "first_rmse_n": float(r[0]),
             "rmse_slope_n_per_it": slopes["rmse_slope_n_per_it"],
             "rmse_slope_improving_n_per_it": slopes["rmse_slope_improving_n_per_it"]}
 
@@ -504,7 +515,7 @@ def add_derived(results: dict[str, Any]) -> None:
 def summarise(stats: Sequence[dict[str, float | None]]) -> dict[str, Any]:
     """:func:`mean_std` of each statistic over runs."""
     return {key: mean_std([s[key] for s in stats]) for key in
-            ("best_rmse_n", "best_iteration", "rmse_slope_n_per_it", "rmse_slope_improving_n_per_it")}
+            ("best_rmse_n", "best_iteration", "first_rmse_n", "rmse_slope_n_per_it", "rmse_slope_improving_n_per_it")}
 
 
 def repeat_record(task: comparison.Task, outcome: comparison.Outcome) -> dict[str, Any]:
@@ -521,7 +532,8 @@ def repeat_record(task: comparison.Task, outcome: comparison.Outcome) -> dict[st
     hist = metrics["history"]
     rec.update({"rmse_n": [h["rmse_n"] for h in hist], "safe_rmse_n": [h.get("safe_rmse_n") for h in hist],
                 "opr_pct": [h["opr_pct"] for h in hist], "epochs": [h["epochs"] for h in hist],
-                "train_stop": [h["train_stop"] for h in hist], "stop_reason": metrics.get("stop_reason"),
+                "train_stop": [h["train_stop"] for h in hist], "train_mse_v2": [h.get("train_loss") for h in hist],
+                "val_mse_v2": [h.get("val_loss") for h in hist], "stop_reason": metrics.get("stop_reason"),
                 "handed_out_rmse_n": metrics.get("handed_out_rmse_n"), "wall_s": metrics.get("wall_s"),
                 **{"cpu_s": None, "machine": None, **_read_cpu_record(task.run_dir)},
                 **run_statistics(rec_rmse := [h["rmse_n"] for h in hist])})
@@ -746,7 +758,8 @@ def markdown_table(doc: dict[str, Any]) -> str:
            "simulation).", "", *lines, ""]
     pv = paper_vs_iid()
     rows = ["| experiment | RMSE (N): paper / ours | best iteration: paper / ours | paper's mean of 10 within the "
-            "i.i.d. 95 % band | RMSE slope (N/it): paper / ours all / ours improving |", "|---|---|---|---|---|"]
+            "i.i.d. 95 % band | RMSE slope (N/it): paper / ours all / ours improving | iteration-1 RMSE (N): paper "
+            "(Fig. 16 reading) / ours | iteration 1 over the best: paper / ours |", "|---|---|---|---|---|---|---|"]
     for name, entries in results.items():
         exp, r = _exp_number(name), entries.get("paper")
         if exp is None or not r or not r.get("n_repeats"):
@@ -756,7 +769,9 @@ def markdown_table(doc: dict[str, Any]) -> str:
         rows.append(f"| {name} (Table 5/7 row Exp {exp}) | {row['rmse_n']:.2f} / {_ms(r['best_rmse_n'])} | "
                     f"{row['best_iteration']:.1f} / {_ms(r['best_iteration'])} | {'yes' if inside else 'no'} | "
                     f"{row['rmse_slope_n_per_it']:.2f} / {_ms(r['rmse_slope_n_per_it'])} / "
-                    f"{_ms(r['rmse_slope_improving_n_per_it'], r['n_repeats'])} |")
+                    f"{_ms(r['rmse_slope_improving_n_per_it'], r['n_repeats'])} | {row['first_rmse_n']:.0f} / "
+                    f"{_ms(r['first_rmse_n'])} | {row['first_rmse_n'] / row['rmse_n']:.1f} / "
+                    f"{r['first_rmse_n']['mean'] / r['best_rmse_n']['mean']:.2f} |")
     band = pv["band_95_mean_of_10"]
     outside = ", ".join(f"{v:.1f}" for v in pv["outside_band"].values())
     out += [*rows, "", f"The paper's Table 5: mean best iteration {pv['mean_best_iteration']:.2f} over its "
@@ -767,6 +782,14 @@ def markdown_table(doc: dict[str, Any]) -> str:
     out[-1:] = [f"Read with a cumulative counter the paper's loop is further from i.i.d. iterations: P = "
                 f"{_p(pc['p_high'])} of a mean as high, and {len(pc['outside_band'])} of the {len(PAPER_ROWS)} means "
                 f"outside that reading's band ({pc['band_95_mean_of_10'][0]:.1f}–{pc['band_95_mean_of_10'][1]:.1f}).", ""]
+    first = sorted(paper_first_rmse(e) / PAPER_ROWS[e][0] for e in PAPER_ROWS)
+    ours = [r["first_rmse_n"]["mean"] / r["best_rmse_n"]["mean"] for entries in results.values()
+            if (r := entries.get("paper")) and r.get("n_repeats") and r.get("first_rmse_n", {}).get("mean")]
+    if ours:
+        out[-1:] = [f"Read as its Fig. 16 draws the loop (a straight descent from iteration 1 to the best), the paper's "
+                    f"iteration 1 lies {first[0]:.1f}–{first[-1]:.1f} times above its best over its {len(first)} "
+                    f"experiments (median {float(np.median(first)):.1f}); ours, at the configs' sizes, "
+                    f"{min(ours):.2f}–{max(ours):.2f} times: our loop starts where the paper's ends.", ""]
     opened = ["| open reading (issue 30) | key | on | status |", "|---|---|---|---|"]
     for v, configs in OPEN_READINGS.items():
         done = [f"{c}: {_entry_status(results[c][v])}" if results.get(c, {}).get(v, {}).get("n_repeats")
@@ -795,7 +818,7 @@ def _modelled_run_s(results: dict[str, Any], name: str, variant: str) -> tuple[f
         size["buffer_size"] = BUFFER_PAPER_ITERS[name]
     for key in VARIANTS.get(variant, []):
         k, _, v = key.partition("=")
-        if k in ("ilc.hidden", "ilc.decimation", "ilc.m"):
+        if k in ("ilc.hidden", "ilc.decimation", "ilc.m", "ilc.buffer_size"):
             size[k.removeprefix("ilc.")] = int(v)
     size["n_inputs"] = 3 * size["m"] // size["decimation"]
     factor = _weights(size) * size["buffer_size"] / (_weights(base["size"]) * base["size"]["buffer_size"])
@@ -863,8 +886,8 @@ def _entry_status(r: dict[str, Any]) -> str:
 
 
 def ladder_table(results: dict[str, Any]) -> list[str]:
-    """The size ladder (:data:`SIZE_LADDER`, :data:`PAPER_SIZE`) per config: size, best iteration, later/first
-    ratio and the rank test per rung, or that it is not run yet."""
+    """The size ladder (:data:`SIZE_LADDER`) per config: size, best iteration, later/first ratio and the rank
+    test per rung, or how far its runs got."""
     rows = ["| size ladder (issue 30) | rung | inputs – hidden – buffer | repeats | best iteration | later / it. 1 "
             "(95 % CI) | rank test p: better | status |", "|---|---|---|---|---|---|---|---|"]
     for name in LADDER_CONFIGS:
@@ -872,7 +895,8 @@ def ladder_table(results: dict[str, Any]) -> list[str]:
             r = results.get(name, {}).get(variant) or {}
             st = r.get("statistics") or {}
             if not r.get("n_repeats") or "later_first_ratio" not in st:
-                rows.append(f"| {name} | {label} (`{variant}`) | – | 0 | – | – | – | not run"
+                status = _entry_status(r) if r.get("in_progress") else "not run"
+                rows.append(f"| {name} | {label} (`{variant}`) | – | 0 | – | – | – | {status}"
                             f"{_estimate_text(results, name, variant)} |")
                 continue
             z = r.get("size") or {}
@@ -881,7 +905,6 @@ def ladder_table(results: dict[str, Any]) -> list[str]:
             rows.append(f"| {name} | {label} (`{variant}`) | {size} | {r['n_repeats']} | {_ms(r['best_iteration'])} | "
                         f"{ratio['geometric_mean']:.2f} ({ratio['ci_95_bca'][0]:.2f}–{ratio['ci_95_bca'][1]:.2f}) | "
                         f"{_p(st['rank_test']['p_better'])} | {_entry_status(r)}{_estimate_text(results, name, variant)} |")
-        rows.append(f"| {name} | {PAPER_SIZE['label']} | 1500 – 500 – 50000 | 0 | – | – | – | {PAPER_SIZE['status']} |")
     return rows
 
 
@@ -902,7 +925,7 @@ def _latest_results(path: Path, results: dict[str, Any]) -> dict[str, Any]:
 
 def _doc_header(doc: dict[str, Any]) -> None:
     """The entries' shared parts: generator, definitions, the paper's numbers and the i.i.d. references."""
-    doc.update({"generator": "scripts/paper_protocol_stats.py", "definitions": DEFINITIONS,
+    doc.update({"generator": GENERATOR, "definitions": DEFINITIONS,
                 "paper_semantics": paper_semantics(), "pinned": list(PINNED),
                 "paper": {"source": "Pelaez-Rodriguez et al. 2024, Table 5 (RMSE, OPR, best iteration; means of "
                                     f"{PAPER_REPEATS} repeats) and Table 7 (slopes)",
@@ -938,7 +961,6 @@ def ladder_figure(doc: dict[str, Any], path: Path) -> Path:
                 its.append((i, r["best_iteration"]["mean"], r["best_iteration"]["std"], r["n_repeats"]))
                 lf = st["later_first_ratio"]
                 ratios.append((i, lf["geometric_mean"], *lf["ci_95_bca"]))
-        labels.append("paper size\n1500-500, k 50000\n(not measured)")
         x = np.arange(len(labels))
         ax = row[0]
         if its:
@@ -965,7 +987,7 @@ def ladder_figure(doc: dict[str, Any], path: Path) -> Path:
 
 
 def ladder_record(results: dict[str, Any]) -> dict[str, Any]:
-    """The JSON's ``size_ladder``: its rungs, the paper's size (not measured), and how ``buffer_paper_iters``'
+    """The JSON's ``size_ladder``: its rungs and how ``buffer_paper_iters``'
     buffer follows from each config's ``paper`` runs (:func:`buffer_for_paper_iterations`)."""
     buffers = {}
     for name in BUFFER_PAPER_ITERS:
@@ -978,7 +1000,7 @@ def ladder_record(results: dict[str, Any]) -> dict[str, Any]:
                          "our_buffer_size": (entry.get("size") or entry_size(entry))["buffer_size"], "used": BUFFER_PAPER_ITERS[name]}
     return {"rungs": [{"variant": v, "label": label, "overrides": VARIANTS[v] if v != "buffer_paper_iters"
                        else {c: config_variant(v, c) for c in BUFFER_PAPER_ITERS}} for v, label in SIZE_LADDER],
-            "paper_size": PAPER_SIZE, "configs": list(LADDER_CONFIGS), "buffer_paper_iters": buffers,
+            "configs": list(LADDER_CONFIGS), "buffer_paper_iters": buffers,
             "buffer_rule": "ilc.buffer_size = k * (our mean OPR over the paper runs' iterations) / (Table 5's OPR), "
                            "to the hundred: a buffer that holds as many of our iterations as k = 50 000 holds of "
                            "the paper's (an iteration appends OPR x N points; N the same for both)"}
@@ -987,16 +1009,10 @@ def ladder_record(results: dict[str, Any]) -> dict[str, Any]:
 def recompute(out: Path) -> int:
     """Every entry's ``statistics`` again from its repeats' recorded RMSEs (the circular ``null`` of
     before issue 30 is dropped); entries without a ``machine`` say the runs did not record one."""
-    import json
 
     if not out.is_file():
         raise ValueError(f"--out {out}: no such file to recompute")
-    try:
-        doc = json.loads(out.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise ValueError(f"{out}: not a JSON file of this script ({exc})") from None
-    if not isinstance(doc, dict) or doc.get("generator") != "scripts/paper_protocol_stats.py":
-        raise ValueError(f"{out}: not written by scripts/paper_protocol_stats.py; refusing to overwrite")
+    doc = read_own_json(out)
     _doc_header(doc)
     for name, entries in doc.get("results", {}).items():
         for variant, res in entries.items():
@@ -1010,6 +1026,10 @@ def recompute(out: Path) -> int:
             if res.get("repeats") and "size" not in res:
                 res["size"] = entry_size(res)
             if res.get("n_repeats"):
+                ok = [rec for rec in res["repeats"] if "rmse_n" in rec]
+                for rec in ok:
+                    rec.update(run_statistics(rec["rmse_n"]))
+                res.update(summarise(ok))
                 res["statistics"] = entry_statistics(res)
                 print(f"{name}/{variant}: recomputed from {res['statistics']['n_runs']} repeats", flush=True)
     add_derived(doc.get("results", {}))
@@ -1019,9 +1039,52 @@ def recompute(out: Path) -> int:
     return 0
 
 
+def read_own_json(path: Path, generator: str = GENERATOR) -> dict[str, Any]:
+    """``path`` as ``generator`` wrote it (``{}`` where there is none yet), checked before any run: a folder, a
+    file that is not JSON, or one another program wrote is refused, never overwritten."""
+    import json
+
+    if path.is_dir():
+        raise ValueError(f"--out {path}: a folder; expected the JSON file to write")
+    if not path.is_file():
+        return {}
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:  # UnicodeDecodeError is a ValueError
+        raise ValueError(f"{path}: not a JSON file of this script ({exc}); refusing to overwrite") from None
+    if not isinstance(doc, dict) or doc.get("generator") != generator:
+        raise ValueError(f"{path}: not written by {generator}; refusing to overwrite")
+    return doc
+
+
+def parse_names(text: str, known: Sequence[str], flag: str) -> list[str]:
+    """A comma list of names, each one of ``known``."""
+    names = [v.strip() for v in text.split(",") if v.strip()]
+    unknown = [v for v in names if v not in known]
+    if unknown:
+        raise ValueError(f"{flag}: unknown {', '.join(unknown)}; expected some of {', '.join(known)}")
+    return names
+
+
+def parse_range(text: str | None, flag: str) -> range | None:
+    """``A:B`` as ``range(A, B)`` (``None``: all)."""
+    if text is None:
+        return None
+    try:
+        a, b = (int(x) for x in text.split(":"))
+    except ValueError:
+        raise ValueError(f"{flag}: expected A:B (integers), got {text!r}") from None
+    return range(a, b)
+
+
+def config_paths(text: str) -> list[str]:
+    """A comma list of :data:`CONFIGS` names or config paths, as paths."""
+    return [CONFIGS.get(c.strip(), c.strip()) for c in text.split(",") if c.strip()]
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The command-line options."""
-    p = argparse.ArgumentParser(prog="scripts/paper_protocol_stats.py", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog=GENERATOR, description=__doc__.splitlines()[0])
     p.add_argument("--configs", default="ci,exp13,exp11,exp06",
                    help=f"comma list among {','.join(CONFIGS)} or config paths (default: %(default)s)")
     p.add_argument("--variants", default="paper", help=f"comma list among {','.join(VARIANTS)} (default: %(default)s)")
@@ -1061,33 +1124,13 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if args.repeats < 1 or args.epochs < 1:
             raise ValueError("--repeats and --epochs: expected >= 1")
-        variants = [v.strip() for v in args.variants.split(",") if v.strip()]
-        unknown = [v for v in variants if v not in VARIANTS]
-        if unknown:
-            raise ValueError(f"--variants: unknown {', '.join(unknown)}; expected some of {', '.join(VARIANTS)}")
-        run_repeats = None
-        if args.run_repeats is not None:
-            try:
-                a, b = (int(x) for x in args.run_repeats.split(":"))
-            except ValueError:
-                raise ValueError(f"--run-repeats: expected A:B (integers), got {args.run_repeats!r}") from None
-            run_repeats = range(a, b)
-        configs = [CONFIGS.get(c.strip(), c.strip()) for c in args.configs.split(",") if c.strip()]
+        variants = parse_names(args.variants, VARIANTS, "--variants")
+        run_repeats = parse_range(args.run_repeats, "--run-repeats")
+        configs = config_paths(args.configs)
         for c in configs:  # bad input: before any run
             for v in variants:
                 load_config(c, variant_overrides(v, args.epochs, args.overrides, load_config(c).name))
-        doc: dict[str, Any] = {}
-        if args.out.is_dir():
-            raise ValueError(f"--out {args.out}: a folder; expected the JSON file to write")
-        if args.out.is_file():
-            import json
-
-            try:
-                doc = json.loads(args.out.read_text(encoding="utf-8"))
-            except (OSError, ValueError) as exc:  # UnicodeDecodeError is a ValueError
-                raise ValueError(f"{args.out}: not a JSON file of this script ({exc}); refusing to overwrite") from None
-            if not isinstance(doc, dict) or doc.get("generator") != "scripts/paper_protocol_stats.py":
-                raise ValueError(f"{args.out}: not written by scripts/paper_protocol_stats.py; refusing to overwrite")
+        doc = read_own_json(args.out)
         _doc_header(doc)
         doc.setdefault("results", {})
         for c in configs:
@@ -1095,16 +1138,23 @@ def main(argv: list[str] | None = None) -> int:
             for v in variants:
                 res = run_variant(c, v, args.repeats, args.epochs, args.runs, args.overrides,
                                   progress=not args.quiet, run_repeats=run_repeats)
-                if not res["repeats"]:  # none ran and none is finished (e.g. --run-repeats 0:0 on other runs)
+                if not res["repeats"] and not res["in_progress"]:  # none finished or started (e.g. 0:0 elsewhere)
                     print(f"{name}/{v}: no finished repeat in {args.runs}; its entry in {args.out} is kept as it was",
                           flush=True)
                     continue
                 doc["results"] = _latest_results(args.out, doc["results"])  # another process may have added some
+                if not res["repeats"] and ((doc["results"].get(name) or {}).get(v) or {}).get("n_repeats"):
+                    print(f"{name}/{v}: no finished repeat in {args.runs}; its entry in {args.out} is kept as it was",
+                          flush=True)  # finished repeats are never replaced by none
+                    continue
                 doc["results"].setdefault(name, {})[v] = res
                 add_derived(doc["results"])
                 doc["size_ladder"] = ladder_record(doc["results"])
                 atomic_write_json(args.out, doc)
                 best, it = res["best_rmse_n"], res["best_iteration"]
+                if not res["repeats"]:
+                    print(f"{name}/{v}: under way, {_entry_status(res)}", flush=True)
+                    continue
                 if not res["n_repeats"]:
                     print(f"{name}/{v}: every repeat failed: {res['repeats'][0].get('error')}", flush=True)
                     continue

@@ -398,6 +398,35 @@ def test_statistics_script_reproduces_a_repeat_from_its_recorded_seed(tmp_path: 
     assert "| ci / `paper` | 2 | 4 |" in table and "| `raw_error` | `ilc.error_reference=raw` | exp13, exp11 | exp13: not run; exp11: not run |" in table
 
 
+def test_the_first_network_probe_is_iteration_1_of_the_statistics_scripts_repeats(tmp_path: Path, capsys) -> None:
+    """``scripts/paper_first_network.py``'s seed k is the statistics script's repeat k: with one epoch cap,
+    its iteration-1 RMSE is that repeat's first iteration to the last bit (one machine), and the table
+    reads it against the loop's best; an --out it did not write is refused before any run."""
+    stats, probe = _stats_script(), load_script("paper_first_network")
+    common = ["--configs", str(CI), "--epochs", "4", "--quiet"]
+    assert stats.main([*common, "--variants", "paper", "--repeats", "2", "--set", "ilc.max_iterations=3",
+                       "--out", str(tmp_path / "stats.json"), "--runs", str(tmp_path / "runs")]) == 0
+    res = json.loads((tmp_path / "stats.json").read_text())["results"]["ci"]["paper"]
+    assert res["first_rmse_n"]["mean"] == pytest.approx(np.mean([r["rmse_n"][0] for r in res["repeats"]]))
+    out = tmp_path / "first.json"
+    assert probe.main([*common, "--rungs", "paper", "--seeds", "2", "--out", str(out), "--runs",
+                       str(tmp_path / "first"), "--protocol", str(tmp_path / "stats.json")]) == 0
+    entry = json.loads(out.read_text())["results"]["ci"]["paper"]
+    assert [s["rmse_n"] for s in entry["seeds"]] == [r["rmse_n"][0] for r in res["repeats"]]
+    assert [s["seed"] for s in entry["seeds"]] == [r["seed"] for r in res["repeats"]]
+    assert entry["size"]["weights"] == 60 * 16 + 2 * 16 + 1 and all(s["cpu_s"] > 0 for s in entry["seeds"])
+    ratio = np.exp(np.mean(np.log([s["rmse_n"] / res["best_rmse_n"]["mean"] for s in entry["seeds"]])))
+    assert entry["summary"]["first_over_protocol_best"] == pytest.approx(ratio)
+    assert f"| ci | (a) the config's size (`paper`) | 60 – 16 (993) | 2 | {entry['summary']['rmse_n']['mean']:.2f}" \
+        in probe.markdown_table(json.loads(out.read_text()))
+    foreign = tmp_path / "foreign.json"
+    foreign.write_text('{"mine": 1}')
+    assert probe.main([*common, "--out", str(foreign), "--runs", str(tmp_path / "never")]) == 2
+    err = capsys.readouterr().err
+    assert "refusing to overwrite" in err and "Traceback" not in err and not (tmp_path / "never").exists()
+    assert foreign.read_text() == '{"mine": 1}'
+
+
 def test_statistics_script_bad_input_is_one_line_and_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     stats = _stats_script()
     assert stats.main(["--variants", "nope", "--out", str(tmp_path / "s.json")]) == 2
@@ -565,3 +594,25 @@ def test_an_entrys_status_says_how_far_its_unfinished_repeats_got() -> None:
     assert stats._entry_status(entry) == ("3 repeats, 1.25 CPU-h; unfinished: repeat 4 at iteration 17, best 13.00 N "
                                           "at iteration 16 (iteration 1: 15.14 N) (repeats 1 not yet run)")
     assert stats._entry_status({**entry, "in_progress": []}).endswith("(repeats 1, 4 not yet run)")
+
+
+def test_a_rung_under_way_is_recorded_and_never_replaces_finished_repeats(tmp_path, monkeypatch, capsys) -> None:
+    """A rung whose repeats have all started but none finished (the paper's size on the CPU takes days) is
+    written with how far it got, and the ladder says so; an entry with finished repeats is kept instead."""
+    stats = _stats_script()
+    under_way = {"repeats": [], "n_repeats": 0, "missing_repeats": [0], "best_rmse_n": {}, "best_iteration": {},
+                 "in_progress": [{"repeat": 0, "iterations": 3, "best_iteration": 3, "best_rmse_n": 60.0,
+                                  "rmse_n": [194.0, 80.0, 60.0]}]}
+    monkeypatch.setattr(stats, "run_variant", lambda *a, **k: dict(under_way))
+    out = tmp_path / "stats.json"
+    argv = ["--configs", "exp13", "--variants", "size_1500_500", "--repeats", "5", "--out", str(out), "--quiet"]
+    assert stats.main(argv) == 0
+    entry = json.loads(out.read_text())["results"]["exp13"]["size_1500_500"]
+    assert entry["in_progress"][0]["iterations"] == 3 and "under way" in capsys.readouterr().out
+    row = [r for r in stats.ladder_table({"exp13": {"size_1500_500": entry}}) if "size_1500_500" in r][0]
+    assert "unfinished: repeat 0 at iteration 3, best 60.00 N at iteration 3 (iteration 1: 194.00 N)" in row
+    finished = {"generator": "scripts/paper_protocol_stats.py", "results": {"exp13": {"size_1500_500": {
+        "n_repeats": 1, "repeats": [{"rmse_n": [3.0]}]}}}}
+    out.write_text(json.dumps(finished))
+    assert stats.main(argv) == 0 and "kept as it was" in capsys.readouterr().out
+    assert json.loads(out.read_bytes())["results"] == finished["results"]

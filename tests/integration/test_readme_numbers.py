@@ -6,7 +6,8 @@ checked where it now lives; a row quoted on two pages is checked on both). Sourc
 exp13, the measured paper-exact iteration), ``network_value.json`` (``scripts/network_value.py``: the trainer
 against its refinement alone), ``rl_leaderboard.json`` (``scripts/rl_baselines.py``: the RL leaderboard),
 ``drive_limits_cost.json`` (``scripts/drive_limits_cost.py``), ``paper_protocol_stats.json``
-(``scripts/paper_protocol_stats.py``) and ``robustness*/robustness.md`` (``scripts/robustness.py``).
+(``scripts/paper_protocol_stats.py``), ``paper_first_network.json`` (``scripts/paper_first_network.py``) and
+``robustness*/robustness.md`` (``scripts/robustness.py``).
 """
 
 from __future__ import annotations
@@ -202,6 +203,28 @@ def test_paper_protocol_table_is_the_scripts_table_of_its_results_file() -> None
     table = script.markdown_table(_json("paper_protocol_stats.json"))
     assert any(table in text for text in PAGES.values()), \
         "paste `python scripts/paper_protocol_stats.py --table` into the protocol section (docs/ilc.md)"
+
+
+def test_first_network_table_is_the_scripts_table_of_its_results_file() -> None:
+    """The first-network table is ``scripts/paper_first_network.py --table`` of ``results/paper_first_network.json``."""
+    script = load_script("paper_first_network")
+    table = script.markdown_table(_json("paper_first_network.json"))
+    assert "| exp13 | (d) the paper's 1500-500-1" in table
+    assert any(table in text for text in PAGES.values()), \
+        "paste `python scripts/paper_first_network.py --table` into the protocol section (docs/ilc.md)"
+
+
+def test_readme_first_network_sentence_matches_its_results_file() -> None:
+    """The README's sentence on the paper's start: the first network's RMSE at the configs' size and at the
+    paper's, from ``results/paper_first_network.json``."""
+    exp13 = _json("paper_first_network.json")["results"]["exp13"]
+    values = (exp13["paper"]["summary"]["rmse_n"]["mean"], exp13["size_1500_500"]["summary"]["rmse_n"]["mean"])
+    found = _matches(r"first\s+network\s+scores\s+\*\*([\d.]+) N\*\*\s+at\s+the\s+configs'\s+150-32\s+and\s+"
+                     r"\*\*([\d.]+) N\*\*\s+at\s+the\s+paper's\s+1500-500-1")
+    assert any(name == "README.md" for name, _ in found)
+    for name, m in found:
+        for quoted, value in zip(m.groups(), values):
+            assert _agrees(quoted, value), (name, quoted, value)
 
 
 ROBUSTNESS_HEADER = "| experiment | condition | ±p (%) | plants |"
