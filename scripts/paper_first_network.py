@@ -23,7 +23,6 @@ import argparse
 import importlib.util
 import json
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -63,8 +62,9 @@ DEFINITIONS = {
     "rmse_n": "RMSE of iteration 1's drive as assessed (clipped), N",
     "first_over_protocol_best": "iteration-1 RMSE over the mean best RMSE of the statistics script's `paper` runs "
                                 "on that config (its loop at the config's size), per seed; geometric mean",
-    "train_mse / val_mse": "iteration 1's training and validation MSE (the network's scaled target), at the "
-                           "weights training returned",
+    "train_loss / val_loss": "iteration 1's training and validation MSE, V² (the target's own units, as Table 2's "
+                             "goal), at the weights training returned (Matlab's rule: the best validation epoch's)",
+    "val_over_train": "geometric mean over seeds of val_loss / train_loss",
     "paper.first_rmse_n": pps.DEFINITIONS["first_rmse_n"],
 }
 
@@ -75,7 +75,7 @@ def rung_overrides(rung: str, epochs: int, extra: list[str]) -> list[str]:
     return [*pps.variant_overrides("paper", epochs), *RUNGS[rung][1], "ilc.max_iterations=1", *extra]
 
 
-def seed_record(task: comparison.Task, cpu_s: float | None) -> dict[str, Any]:
+def seed_record(task: comparison.Task) -> dict[str, Any]:
     """One seed's first iteration from its finished run directory."""
     from shaker_run.outputs import read_run
 
@@ -85,8 +85,7 @@ def seed_record(task: comparison.Task, cpu_s: float | None) -> dict[str, Any]:
            "reference_rms_n": metrics.get("reference_rms_n")}
     rec.update({k: h.get(k) for k in ("rmse_n", "opr_pct", "epochs", "train_stop", "train_loss", "val_loss",
                                       "test_loss", "train_wall_s", "buffer_points")})
-    cpu = cpu_s if cpu_s is not None else pps._read_cpu_record(task.run_dir).get("cpu_s")
-    rec["cpu_s"] = cpu
+    rec["cpu_s"] = pps._read_cpu_record(task.run_dir).get("cpu_s")
     return rec
 
 
@@ -98,20 +97,15 @@ def run_rung(config_path: str, rung: str, seeds: int, epochs: int, runs_dir: Pat
                             overrides=rung_overrides(rung, epochs, extra))
     records, missing = [], []
     for t in tasks:
-        cpu = None
         if (run_seeds is None or t.repeat in run_seeds) and comparison.finished(t) is None:
-            c0 = time.process_time()
-            outcome, = comparison.execute([t], jobs=1, progress=progress)
+            outcome = pps.run_timed(t, progress)
             if outcome.status == "failed":
                 records.append({"seed_index": t.repeat, "status": "failed", "error": outcome.error})
                 continue
-            cpu = time.process_time() - c0
-            atomic_write_json(Path(t.run_dir) / pps.CPU_FILE, {"cpu_s": cpu, "note": pps.CPU_NOTE,
-                                                                  "machine": pps.machine()})
         if comparison.finished(t) is None:
             missing.append(t.repeat)
             continue
-        records.append(seed_record(t, cpu))
+        records.append(seed_record(t))
     size = pps.entry_size(tasks[0])
     size["weights"] = pps._weights(size)
     return {"config": config_path, "rung": rung, "label": RUNGS[rung][0], "size": size, "epoch_cap": epochs,

@@ -585,6 +585,17 @@ def _runs_machine(records: Sequence[dict[str, Any]]) -> dict[str, Any] | list[di
     return None if not seen else seen[0] if len(seen) == 1 else seen
 
 
+def run_timed(task: comparison.Task, progress: bool = False) -> comparison.Outcome:
+    """One task through the sweep runner in this process (jobs=1, so its CPU time is its own); a run that ran
+    gets its CPU seconds and machine written into its directory (:data:`CPU_FILE`)."""
+    c0 = time.process_time()
+    outcome, = comparison.execute([task], jobs=1, progress=progress)
+    if outcome.status == "ran":
+        atomic_write_json(Path(task.run_dir) / CPU_FILE, {"cpu_s": time.process_time() - c0, "note": CPU_NOTE,
+                                                             "machine": machine()})
+    return outcome
+
+
 def run_variant(config_path: str, variant: str, repeats: int, epochs: int, runs_dir: Path,
                 extra: Sequence[str] = (), progress: bool = False, run_repeats: range | None = None) -> dict[str, Any]:
     """All repeats of one (config, variant) through the sweep runner, and their statistics.
@@ -598,13 +609,8 @@ def run_variant(config_path: str, variant: str, repeats: int, epochs: int, runs_
     t0 = time.process_time()
     mine = [t for t in tasks if run_repeats is None or t.repeat in run_repeats]
     ran = {}
-    for t in mine:  # one at a time (in this process, jobs=1), to measure each run's CPU time
-        c0 = time.process_time()
-        outcome, = comparison.execute([t], jobs=1, progress=progress)
-        if outcome.status == "ran":
-            atomic_write_json(Path(t.run_dir) / CPU_FILE, {"cpu_s": time.process_time() - c0, "note": CPU_NOTE,
-                                                              "machine": machine()})
-        ran[t.key] = outcome
+    for t in mine:
+        ran[t.key] = run_timed(t, progress)
     from ilc_trainer import checkpoint  # torch: only where runs are read, not for --table
 
     records, missing, in_progress = [], [], []
