@@ -233,6 +233,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
 
     def _main() -> int:
+        if (args.table or args.figure is not None) and not args.out.is_file():
+            raise ValueError(f"--out {args.out}: no such file to read (run the first iterations first)")
         if args.table:
             print(markdown_table(_read_own(args.out)))
             return 0

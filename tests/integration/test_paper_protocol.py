@@ -425,6 +425,8 @@ def test_the_first_network_probe_is_iteration_1_of_the_statistics_scripts_repeat
     err = capsys.readouterr().err
     assert "refusing to overwrite" in err and "Traceback" not in err and not (tmp_path / "never").exists()
     assert foreign.read_text() == '{"mine": 1}'
+    assert probe.main(["--table", "--out", str(tmp_path / "none.json")]) == 2
+    assert "no such file" in capsys.readouterr().err
 
 
 def test_statistics_script_bad_input_is_one_line_and_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
